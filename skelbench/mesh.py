@@ -508,8 +508,20 @@ def _read_with_igl(data: bytes, ext: str, src: str) -> tuple[np.ndarray, np.ndar
     return V, F.astype(np.int64)
 
 
+def _write_text_mesh(path: Path, mesh: Mesh, ext: str) -> None:
+    """OBJ/OFF with 17 significant digits (libigl's writers print 15, which is not lossless)."""
+    with open(path, "w") as f:
+        if ext == ".off":
+            f.write(f"OFF\n{mesh.n_vertices} {mesh.n_faces} 0\n")
+            np.savetxt(f, mesh.V, fmt="%.17g")
+            np.savetxt(f, np.c_[np.full(mesh.n_faces, 3), mesh.F], fmt="%d")
+        else:
+            np.savetxt(f, mesh.V, fmt="v %.17g %.17g %.17g")
+            np.savetxt(f, mesh.F + 1, fmt="f %d %d %d")
+
+
 def save_mesh(mesh: Mesh, path: str | os.PathLike) -> Path:
-    """Write ``mesh`` to OBJ, OFF, PLY (binary, lossless) or STL (float32 by format), optionally ``.gz``.
+    """Write ``mesh`` to OBJ, OFF (17 digits), PLY (binary) — all lossless — or STL (float32 by format), optionally ``.gz``.
 
     The file is written atomically (temp file + rename), so a crash never leaves half a mesh.
     """
@@ -520,10 +532,12 @@ def save_mesh(mesh: Mesh, path: str | os.PathLike) -> Path:
     if ext not in FORMATS:
         raise MeshError(f"unknown mesh format for writing; use one of {', '.join(FORMATS)}", problem="unknown_format", source=str(p))
     p.parent.mkdir(parents=True, exist_ok=True)
-    enc = igl.FileEncoding.Binary if ext in (".ply", ".stl") else igl.FileEncoding.Ascii
     with tempfile.TemporaryDirectory(prefix="skelbench-", dir=p.parent) as d:
         tmp = Path(d) / f"mesh{ext}"
-        igl.write_triangle_mesh(str(tmp), mesh.V, mesh.F, enc)
+        if ext in (".obj", ".off"):
+            _write_text_mesh(tmp, mesh, ext)
+        else:
+            igl.write_triangle_mesh(str(tmp), mesh.V, mesh.F, igl.FileEncoding.Binary)
         if gz:
             tmpgz = Path(d) / f"mesh{ext}.gz"
             tmpgz.write_bytes(gzip.compress(tmp.read_bytes(), mtime=0))

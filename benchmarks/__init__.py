@@ -1,0 +1,1 @@
+"""skelbench's speed benchmarks: each prints ratios against a baseline measured in the same run."""

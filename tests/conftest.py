@@ -1,0 +1,50 @@
+"""Shared fixtures.  The data registry reads ``$SKELBENCH_DATA_DIR`` (default: the project's
+``../shared/meshes``); the skeleton cache goes to a per-session temporary folder; nothing is
+downloaded (``SKELBENCH_OFFLINE=1``)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+os.environ.setdefault("SKELBENCH_DATA_DIR", str((ROOT.parent / "shared" / "meshes").resolve()))
+os.environ["SKELBENCH_OFFLINE"] = "1"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _session_cache(tmp_path_factory):
+    d = tmp_path_factory.mktemp("skelbench-cache")
+    old = os.environ.get("SKELBENCH_CACHE_DIR")
+    os.environ["SKELBENCH_CACHE_DIR"] = str(d)
+    yield d
+    if old is None:
+        os.environ.pop("SKELBENCH_CACHE_DIR", None)
+    else:
+        os.environ["SKELBENCH_CACHE_DIR"] = old
+
+
+@pytest.fixture(scope="session")
+def fig13():
+    from skelbench.shapes import ellipsoid_fig13
+
+    return ellipsoid_fig13()
+
+
+@pytest.fixture(scope="session")
+def fig13_skel(fig13):
+    from skelbench import extract_skeleton
+
+    return extract_skeleton(fig13)
+
+
+def have_data() -> bool:
+    from skelbench.data import data_dir
+
+    return (data_dir() / "homer.obj").exists()
+
+
+requires_data = pytest.mark.skipif(
+    not have_data(), reason="the registry meshes are not in $SKELBENCH_DATA_DIR (CI points it at shared/meshes)"
+)

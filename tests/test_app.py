@@ -1,0 +1,112 @@
+"""The ``skelbench`` command: the main job runs, bad input is one line and exit 2, every shape
+config composes and builds."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT, requires_data
+
+EXE = Path(sys.executable).parent / "skelbench"
+
+
+def run(*args, cwd=None):
+    return subprocess.run([str(EXE), *args], capture_output=True, text=True, cwd=cwd, env=os.environ.copy(), timeout=300)
+
+
+def test_console_script_is_installed():
+    assert EXE.exists(), "pip install -e . creates the skelbench console script"
+
+
+def test_main_job_runs_and_leaves_its_row(tmp_path):
+    out = tmp_path / "run"
+    r = run("shape=ellipsoid_fig12", f"hydra.run.dir={out}")
+    assert r.returncode == 0, r.stderr
+    assert "eps = sum|f|" in r.stdout and "2452 vertices, 4900 triangles" in r.stdout
+    row = json.loads((out / "row.json").read_text())
+    assert row["shape"] == "ellipsoid_fig12" and row["triangles"] == 4900
+    assert row["eps"] <= 1e-6 * row["bbox_diagonal"] * row["vertices"]
+    assert row["t_skeleton_s"] > 0 and row["self_intersections"] == 0
+
+
+def one_line_error(r, fragment):
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("skelbench: error: "), r.stderr
+    assert fragment in lines[0]
+    assert "Traceback" not in r.stderr + r.stdout
+
+
+def test_missing_mesh_file_is_one_line(tmp_path):
+    one_line_error(run("shape=file", f"shape.path={tmp_path / 'nope.obj'}", f"hydra.run.dir={tmp_path}"), "no such file")
+
+
+def test_garbage_mesh_file_is_one_line(tmp_path):
+    p = tmp_path / "junk.off"
+    p.write_text("not a mesh")
+    one_line_error(run("shape=file", f"shape.path={p}", f"hydra.run.dir={tmp_path}"), "junk.off")
+
+
+def test_open_mesh_file_is_one_line(tmp_path):
+    p = tmp_path / "open.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    one_line_error(run("shape=file", f"shape.path={p}", f"hydra.run.dir={tmp_path}"), "open")
+
+
+def test_foreign_targets_are_refused(tmp_path):
+    one_line_error(run("shape=file", "shape._target_=os.system", "shape.path=x", f"hydra.run.dir={tmp_path}"),
+                   "only skelbench.")
+
+
+def test_unknown_skeleton_parameter_value_is_one_line(tmp_path):
+    one_line_error(run("shape=ellipsoid_fig12", "skeleton.pole=nearest", f"hydra.run.dir={tmp_path}"), "pole variant")
+
+
+def compose(overrides):
+    from hydra import compose as hcompose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return hcompose(config_name="config", overrides=overrides)
+
+
+SHAPES = sorted(p.stem for p in (ROOT / "conf" / "shape").glob("*.yaml"))
+REGISTRY_SHAPES = {p.stem for p in (ROOT / "conf" / "shape").glob("*.yaml") if "skelbench.data.load" in p.read_text()}
+
+
+@pytest.mark.parametrize("shape", [s for s in SHAPES if s not in ("file", "armadillo_346k")])
+@pytest.mark.filterwarnings("ignore")
+def test_every_shape_config_builds_a_valid_mesh(shape):
+    from conftest import have_data
+    from skelbench.app import build_shape
+
+    if shape in REGISTRY_SHAPES and not have_data():
+        pytest.skip("registry meshes not available")
+    m = build_shape(compose([f"shape={shape}"]))
+    assert m.n_faces > 0 and m.signed_volume > 0
+
+
+@requires_data
+def test_file_shape_loads_a_path():
+    from skelbench.app import build_shape
+    from skelbench.data import fetch
+
+    m = build_shape(compose(["shape=file", f"shape.path={fetch('homer')}"]))
+    assert m.n_vertices == 6002
+
+
+@pytest.mark.parametrize("skeleton", sorted(p.stem for p in (ROOT / "conf" / "skeleton").glob("*.yaml")))
+def test_every_skeleton_config_is_accepted_by_extract_skeleton(skeleton):
+    import inspect
+
+    from omegaconf import OmegaConf
+
+    from skelbench import extract_skeleton
+
+    params = OmegaConf.to_container(compose([f"skeleton={skeleton}"]).skeleton)
+    assert set(params) <= set(inspect.signature(extract_skeleton).parameters)

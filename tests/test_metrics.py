@@ -1,0 +1,133 @@
+"""Metrics: exact union-of-balls f, ε, self-intersections, thickness, volume, detail."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skelbench import Mesh, SkelbenchError, epsilon, self_intersections, union_f
+from skelbench.metrics import (detail_error, epsilon_stats, self_intersection_pairs, self_intersection_report,
+                               thickness_error, volume, volume_change)
+from skelbench.shapes import ellipsoid, merge, sphere
+
+
+def brute_f(Z, C, R):
+    return (np.linalg.norm(Z[:, None] - C[None], axis=2) - R[None]).min(axis=1)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_union_f_equals_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    C = rng.normal(size=(1500, 3))
+    R = rng.exponential(0.3, 1500) * (rng.random(1500) > 0.1)  # 10% zero radii
+    Z = rng.normal(size=(800, 3)) * 2.0
+    np.testing.assert_array_equal(union_f(Z, C, R), brute_f(Z, C, R))
+
+
+def test_union_f_equals_brute_force_on_a_skeleton(fig13, fig13_skel):
+    rng = np.random.default_rng(0)
+    Z = fig13.V[::7] + rng.normal(size=fig13.V[::7].shape) * 0.05
+    np.testing.assert_array_equal(union_f(Z, fig13_skel.centers, fig13_skel.radii),
+                                  brute_f(Z, fig13_skel.centers, fig13_skel.radii))
+
+
+def test_union_f_sign_inside_on_and_outside():
+    C, R = np.zeros((1, 3)), np.array([1.0])
+    f = union_f(np.array([[0, 0, 0.5], [0, 1.0, 0], [2.0, 0, 0]]), C, R)
+    np.testing.assert_allclose(f, [-0.5, 0.0, 1.0])
+
+
+def test_epsilon_stats_of_undeformed_ellipsoid_is_zero(fig13, fig13_skel):
+    st = epsilon_stats(fig13.V, fig13_skel.centers, fig13_skel.radii)
+    assert set(st) == {"eps", "eps_signed", "eps_mean", "eps_max", "eps_rel"}
+    assert st["eps"] <= 1e-6 * fig13.bbox_diagonal * fig13.n_vertices  # measured 4e-13 in all
+    assert st["eps"] == pytest.approx(epsilon(fig13.V, fig13_skel.centers, fig13_skel.radii))
+
+
+def test_epsilon_is_scale_equivariant_and_eps_rel_invariant(fig13, fig13_skel):
+    rng = np.random.default_rng(1)
+    Z = fig13.V + rng.normal(size=fig13.V.shape) * 0.01
+    a = epsilon_stats(Z, fig13_skel.centers, fig13_skel.radii)
+    b = epsilon_stats(3.0 * Z, 3.0 * fig13_skel.centers, 3.0 * fig13_skel.radii)
+    assert b["eps"] == pytest.approx(3.0 * a["eps"], rel=1e-10)
+    assert b["eps_rel"] == pytest.approx(a["eps_rel"], rel=1e-10)
+
+
+def test_metrics_refuse_nan_and_bad_shapes():
+    C, R = np.zeros((2, 3)), np.ones(2)
+    with pytest.raises(SkelbenchError, match="NaN"):
+        union_f(np.array([[np.nan, 0, 0]]), C, R)
+    with pytest.raises(SkelbenchError, match="radii"):
+        union_f(np.zeros((1, 3)), C, np.array([1.0, -1.0]))
+    with pytest.raises(SkelbenchError, match="shape"):
+        union_f(np.zeros((1, 2)), C, R)
+
+
+# ---------------------------------------------------------------------------- self-intersections
+def test_no_self_intersections_on_a_clean_mesh(fig13):
+    assert self_intersections(fig13.V, fig13.F) == 0
+
+
+def test_two_overlapping_spheres_match_an_independent_count():
+    import open3d as o3d
+
+    a, b = sphere(1.0, 24, 12), sphere(1.0, 24, 12, center=(1.2, 0.1, 0.05))
+    m = merge(a, b)
+    P = self_intersection_pairs(m.V, m.F)
+    # the two spheres share no vertex, so open3d's all-pairs test (which skips vertex-sharing pairs) must agree
+    tm = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.array(m.V)),
+                                   o3d.utility.Vector3iVector(np.array(m.F, dtype=np.int32)))
+    Q = np.unique(np.sort(np.asarray(tm.get_self_intersecting_triangles()), axis=1), axis=0)
+    np.testing.assert_array_equal(P, Q)
+    assert len(P) == 96  # the circle of intersection crosses 96 face pairs (regression; open3d agrees above)
+    assert ((P[:, 0] < a.n_faces) & (P[:, 1] >= a.n_faces)).all()  # only pairs across the two spheres
+
+
+def test_hand_made_folded_pair():
+    # two triangles sharing vertex 0; the second is folded through the first
+    V = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [0.5, 0.5, -1], [0.5, 0.5, 1], [3, 3, 3]], float)
+    F = np.array([[0, 1, 2], [0, 3, 4]])
+    assert self_intersections(V, F) == 1
+    # lifted above the plane it no longer crosses
+    V2 = V.copy()
+    V2[3, 2] = 0.1
+    assert self_intersections(V2, F) == 0
+
+
+def test_adjacent_faces_do_not_count():
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.2]], float)
+    assert self_intersections(V, np.array([[0, 1, 2], [1, 3, 2]])) == 0
+
+
+def test_new_self_intersections_relative_to_rest():
+    V = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [0.5, 0.5, -1], [0.5, 0.5, 1],
+                  [5, 0, 0], [7, 0, 0], [5, 2, 0], [5.5, 0.5, -1], [5.5, 0.5, 1]], float)
+    F = np.array([[0, 1, 2], [0, 3, 4], [5, 6, 7], [5, 8, 9]])
+    rest = np.array([[0, 1]])
+    rep = self_intersection_report(V, F, rest_pairs=rest)
+    assert rep == {"self_intersections": 2, "self_intersection_faces": 4, "self_intersections_new": 1}
+
+
+# ---------------------------------------------------------------------------- thickness, volume, detail
+def test_thickness_is_zero_at_rest_and_sees_a_shift(fig13, fig13_skel):
+    t = thickness_error(fig13.V, fig13_skel.centers, fig13_skel.radii)
+    assert t["thickness_max"] < 1e-12
+    t2 = thickness_error(fig13.V * 1.01, fig13_skel.centers, fig13_skel.radii)
+    assert t2["thickness_max"] > 1e-3
+
+
+def test_volume_and_volume_change():
+    m = ellipsoid(60, 31)
+    assert volume(m.V, m.F) == pytest.approx(4 / 3 * np.pi * 0.125, rel=5e-3)
+    assert volume_change(m.V, 2.0 * m.V + 1.0, m.F) == pytest.approx(7.0, rel=1e-12)
+    R = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))
+    assert abs(volume_change(m.V, m.V @ R.T + 5.0, m.F)) < 1e-12
+
+
+def test_detail_error_is_zero_for_rigid_motions_and_positive_for_noise():
+    m = ellipsoid(40, 21)
+    R = np.linalg.qr(np.random.default_rng(2).normal(size=(3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))
+    assert detail_error(m.V, m.V @ R.T + [1, 2, 3], m.F) < 1e-10
+    noisy = m.V + np.random.default_rng(3).normal(size=m.V.shape) * 1e-3
+    assert detail_error(m.V, noisy, m.F) > 0.05

@@ -1,0 +1,204 @@
+"""The skeleton extractor (SPEC §1.1–1.2): ε(rest) ≈ 0, poles inside and on the medial sheet,
+the filters that make it so, the cache."""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from conftest import requires_data
+from skelbench import SkelbenchError, epsilon_stats, extract_skeleton, self_intersections
+from skelbench.shapes import capsule, ellipsoid, ellipsoid_fig12
+from skelbench.skeleton import circumcenters, tangential_flow
+
+# Acceptance: ε of an undeformed mesh against its own skeleton is ≤ 1e-6 × bbox diagonal per vertex.
+# Measured: ≤ 3e-17 per vertex on every mesh below; the farthest pole's ball is empty, so f(x_i) = 0
+# up to rounding. 1e-6 is the issue's bound (the empty-ball tolerance), ten orders above what we see.
+EPS_PER_VERTEX = 1e-6
+
+
+def inside(mesh, P):
+    import igl
+
+    return igl.fast_winding_number(mesh.V, mesh.F, np.ascontiguousarray(P))
+
+
+def assert_rest_eps_zero(mesh, skel):
+    st = epsilon_stats(mesh.V, skel.centers, skel.radii)
+    assert st["eps"] <= EPS_PER_VERTEX * mesh.bbox_diagonal * mesh.n_vertices, st
+
+
+@pytest.mark.parametrize("make", [ellipsoid, ellipsoid_fig12], ids=["fig13", "fig12"])
+def test_rest_epsilon_of_the_ellipsoids_is_zero(make):
+    m = make()
+    assert_rest_eps_zero(m, extract_skeleton(m))
+
+
+def test_ellipsoid_poles_lie_on_the_analytic_medial_sheet(fig13_skel):
+    a, b, c = 1.0, 0.5, 0.25
+    S = fig13_skel.centers
+    assert fig13_skel.valid.all()
+    assert np.abs(S[:, 2]).max() <= 1e-3  # measured 4e-16
+    rho = (S[:, 0] / ((a * a - c * c) / a)) ** 2 + (S[:, 1] / ((b * b - c * c) / b)) ** 2
+    assert rho.max() <= 1.0 + 1e-3  # inside the sheet's ellipse; measured 0.9990
+    assert fig13_skel.radii.max() == pytest.approx(c, rel=1e-2)  # R = c at the centre
+
+
+def test_ellipsoid_poles_are_inside(fig13, fig13_skel):
+    assert inside(fig13, fig13_skel.centers).min() > 0.5
+
+
+def test_without_the_filters_poles_leave_the_solid(fig13):
+    """SPEC §1.1/§9 pitfall: drop the sliver, bbox and empty-ball filters and bogus circumcentres win."""
+    bad = extract_skeleton(fig13, cache=False, min_tet_quality=0.0, bbox_scale=1e9, empty_ball_tol=1e9,
+                           inside_check=False)
+    assert np.abs(bad.centers[:, 2]).max() > 0.1  # measured 0.64: far off the z = 0 sheet
+    st = epsilon_stats(fig13.V, bad.centers, bad.radii)
+    assert st["eps"] > 1.0  # and ε of the undeformed mesh is no longer 0
+
+
+@pytest.mark.parametrize("filt", [dict(min_tet_quality=0.0), dict(bbox_scale=1e9, min_tet_quality=0.0)])
+def test_the_empty_ball_filter_alone_rescues_the_poles(fig13, filt):
+    sk = extract_skeleton(fig13, cache=False, inside_check=False, **filt)
+    assert np.abs(sk.centers[:, 2]).max() <= 1e-3
+    assert sk.info["n_empty_ball_rejected"] > 0  # measured 1079 / 1581: the filter did the work
+
+
+REGISTRY_MESHES = [
+    "armadillo", "armadillo_49990v", "armadillo_14587v", "armadillo_8988v", "homer", "dragon", "dragon_10002v",
+    "bunny", "bunny_3485v", "spot", "bob", "cactus", "cylinder", "fertility", "horse", "horse_9926v", "centaur",
+    "dinosaur", "elephant", "arm", "hand", "cheburashka",
+]
+
+
+@requires_data
+@pytest.mark.parametrize("name", REGISTRY_MESHES)
+@pytest.mark.filterwarnings("ignore")
+def test_registry_mesh_rest_eps_zero_poles_inside_and_known_self_intersections(name):
+    from skelbench import data
+
+    m = data.load(name)
+    sk = extract_skeleton(m)
+    assert_rest_eps_zero(m, sk)
+    assert inside(m, sk.centers[sk.valid]).min() > 0.5  # measured ≥ 0.996 on every mesh
+    assert sk.valid.mean() > 0.998  # measured: at most 15 of 15,768 vertices (centaur) lack a pole
+    # the stored meshes' own intersections (dragon, horse, centaur are not clean scans); 0 elsewhere
+    assert self_intersections(m.V, m.F) == data.REGISTRY[name].rest_self_intersections
+
+
+def test_every_closed_registry_mesh_is_tested():
+    from skelbench import data
+
+    # the full Stanford Armadillo is not in the data folder (shared/meshes/README.md, "Not here")
+    assert set(REGISTRY_MESHES) == set(data.mesh_names()) - {"armadillo_stanford"}
+
+
+@pytest.mark.parametrize("pole", ["deepest", "mean"])
+def test_pole_variants_stay_inside(fig13, pole):
+    sk = extract_skeleton(fig13, pole=pole, cache=False)
+    assert inside(fig13, sk.centers).min() > 0.5
+    assert np.abs(sk.centers[:, 2]).max() < 0.05  # the mean leaves the sheet a little (measured 0.032)
+
+
+def test_translation_and_scale_move_the_skeleton_with_the_mesh():
+    m = ellipsoid_fig12()
+    s0 = extract_skeleton(m, cache=False)
+    from skelbench import Mesh
+
+    m2 = Mesh(2.5 * m.V + np.array([3.0, -1.0, 7.0]), m.F)
+    s1 = extract_skeleton(m2, cache=False)
+    np.testing.assert_allclose(s1.radii, 2.5 * s0.radii, rtol=1e-9)
+    # poles move with the mesh, except where two candidates tie for the farthest (mirror-symmetric
+    # Voronoi vertices of the middle ring: same radius, rounding picks one) - measured 34 of 2452
+    moved = np.linalg.norm(s1.centers - (2.5 * s0.centers + [3.0, -1.0, 7.0]), axis=1) > 1e-9
+    assert moved.mean() < 0.02
+
+
+def test_eq1_rebuilds_the_surface(fig13, fig13_skel):
+    np.testing.assert_allclose(fig13_skel.surface(), fig13.V, atol=1e-12)
+
+
+def test_circumcenters_are_equidistant():
+    rng = np.random.default_rng(0)
+    P = rng.normal(size=(40, 3))
+    tets = np.array([rng.choice(40, 4, replace=False) for _ in range(50)])
+    c, q = circumcenters(P, tets)
+    d = np.linalg.norm(P[tets] - c[:, None], axis=2)
+    np.testing.assert_allclose(d, d[:, :1].repeat(4, 1), rtol=1e-9)
+    assert (q > 0).all()
+
+
+def test_flow_moves_poles_only_inward_and_grows_radii(fig13, fig13_skel):
+    S, moved = tangential_flow(fig13.V, fig13_skel.centers, fig13.F, fig13_skel.valid, iterations=10)
+    d = S - fig13_skel.centers
+    assert moved > 0
+    # each step is along -N_i: the displacement is parallel to N and points away from x
+    N = fig13_skel.normals
+    cross = np.linalg.norm(np.cross(d, N), axis=1)
+    assert cross.max() < 1e-9
+    assert (np.einsum("ij,ij->i", d, N) <= 1e-15).all()
+    R = np.linalg.norm(fig13.V - S, axis=1)
+    assert (R >= fig13_skel.radii - 1e-15).all()
+
+
+def test_flow_on_breaks_rest_epsilon_which_is_why_it_is_off_by_default(fig13):
+    sk = extract_skeleton(fig13, flow_iterations=10)
+    assert sk.info["n_flow_moved"] > 0
+    assert epsilon_stats(fig13.V, sk.centers, sk.radii)["eps"] > 1e-3
+
+
+def test_canal_surface_poles_collapse_to_the_axis():
+    m = capsule(squash=1.0)
+    sk = extract_skeleton(m, cache=False)
+    body = np.abs(m.V[:, 0]) < 0.9
+    assert np.linalg.norm(sk.centers[body][:, 1:], axis=1).max() < 0.02  # on the x axis (measured 0.0)
+
+
+def test_bad_parameters():
+    m = ellipsoid(16, 9)
+    with pytest.raises(SkelbenchError, match="pole variant"):
+        extract_skeleton(m, pole="nearest", cache=False)
+    with pytest.raises(SkelbenchError, match="bbox_scale"):
+        extract_skeleton(m, bbox_scale=0.5, cache=False)
+
+
+# ---------------------------------------------------------------------------- cache
+def test_cache_hit_returns_the_same_arrays(tmp_path):
+    m = ellipsoid_fig12()
+    a = extract_skeleton(m, cache=tmp_path)
+    b = extract_skeleton(m, cache=tmp_path)
+    assert not a.info["from_cache"] and b.info["from_cache"]
+    for k in ("centers", "radii", "faces", "normals", "valid"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
+    files = list((tmp_path / "skeletons").iterdir())
+    assert len(files) == 1 and files[0].suffix == ".npz"  # atomic write: no temp file left
+
+
+def test_cache_key_depends_on_parameters_and_mesh(tmp_path):
+    m = ellipsoid_fig12()
+    extract_skeleton(m, cache=tmp_path)
+    extract_skeleton(m, cache=tmp_path, pole="deepest")
+    extract_skeleton(ellipsoid(70, 35), cache=tmp_path)
+    assert len(list((tmp_path / "skeletons").iterdir())) == 3
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "tamper"])
+def test_corrupt_cache_is_rebuilt(tmp_path, caplog, damage):
+    m = ellipsoid_fig12()
+    a = extract_skeleton(m, cache=tmp_path)
+    f = next((tmp_path / "skeletons").iterdir())
+    raw = f.read_bytes()
+    if damage == "truncate":
+        f.write_bytes(raw[: len(raw) // 2])
+    elif damage == "garbage":
+        f.write_bytes(b"\x00" * 100)
+    else:  # a valid npz whose arrays do not match their checksum
+        with np.load(f) as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays["radii"] = arrays["radii"] * 1.5
+        np.savez(f.with_suffix(""), **arrays)
+    with caplog.at_level(logging.WARNING):
+        b = extract_skeleton(m, cache=tmp_path)
+    assert "rebuilding" in caplog.text and not b.info["from_cache"]
+    np.testing.assert_array_equal(a.radii, b.radii)
