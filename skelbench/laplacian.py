@@ -33,3 +33,102 @@ def cotan_laplacian(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
     if not np.isfinite(L.data).all():
         raise SkelbenchError("cotan weights are not finite: the mesh has zero-area faces; validate it first")
     return L
+
+
+def stitch_matrix(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
+    """``I + L`` of eq. (5), SPD, shape (n, n)."""
+    return (sp.identity(len(V), format="csr") + cotan_laplacian(V, F)).tocsr()
+
+
+# ---------------------------------------------------------------------------- sparse Cholesky
+BACKENDS = ("cholespy", "cholmod", "scipy")
+
+
+class Factor:
+    """A sparse SPD matrix factorised once; :meth:`solve` reuses the factor for any right-hand sides.
+
+    Backends: ``cholespy`` (default: a supernodal Cholesky in a pip wheel), ``cholmod``
+    (scikit-sparse, when installed), ``scipy`` (SuperLU with MMD ordering on AᵀA, the fallback
+    that needs nothing extra).  After factorising, one check solve ``A x = A·1`` must give
+    ``x ≈ 1``; a backend that fails it (a matrix that is not SPD, a numerical breakdown) is
+    refused with a clear error instead of returning garbage.
+    """
+
+    def __init__(self, A: sp.spmatrix, backend: str = "auto"):
+        A = sp.csr_matrix(A, dtype=np.float64)
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise SkelbenchError(f"factorize needs a square matrix, got {A.shape}")
+        if not np.isfinite(A.data).all():
+            raise SkelbenchError("factorize: the matrix has NaN/Inf entries")
+        self.n = n
+        self.A = A
+        tried = []
+        for b in ([backend] if backend != "auto" else list(BACKENDS)):
+            if b not in BACKENDS:
+                raise SkelbenchError(f"unknown Cholesky backend {b!r}; use one of auto, {', '.join(BACKENDS)}")
+            try:
+                self._solve = _BUILD[b](A)
+            except ImportError as e:
+                tried.append(f"{b}: not installed ({e.name})")
+                continue
+            except Exception as e:  # noqa: BLE001 - a failed factorisation of any kind
+                tried.append(f"{b}: {type(e).__name__}: {e}")
+                continue
+            if self._check():
+                self.backend = b
+                return
+            tried.append(f"{b}: check solve failed (the matrix is not SPD or is ill-conditioned)")
+        raise SkelbenchError("sparse Cholesky failed: " + "; ".join(tried))
+
+    def _check(self) -> bool:
+        one = np.ones((self.n, 1))
+        x = self._solve(np.ascontiguousarray(self.A @ one))
+        return bool(np.isfinite(x).all() and np.abs(x - 1.0).max() < 1e-6)
+
+    def solve(self, B: np.ndarray) -> np.ndarray:
+        """``A⁻¹ B`` for B of shape (n,) or (n, k); the result has B's shape."""
+        B = np.asarray(B, dtype=np.float64)
+        vec = B.ndim == 1
+        B2 = np.ascontiguousarray(B.reshape(self.n, -1))
+        if not np.isfinite(B2).all():
+            raise SkelbenchError("solve: the right-hand side has NaN/Inf entries")
+        X = self._solve(B2)
+        return X.reshape(-1) if vec else X
+
+
+def _build_cholespy(A):
+    import cholespy
+
+    C = A.tocoo()
+    solver = cholespy.CholeskySolverD(A.shape[0], C.row.astype(np.int32), C.col.astype(np.int32),
+                                      C.data.astype(np.float64), cholespy.MatrixType.COO)
+
+    def solve(B):
+        X = np.zeros_like(B)
+        solver.solve(B, X)
+        return X
+
+    return solve
+
+
+def _build_cholmod(A):
+    from sksparse.cholmod import cholesky
+
+    f = cholesky(A.tocsc())
+    return lambda B: np.asarray(f(B))
+
+
+def _build_scipy(A):
+    from scipy.sparse.linalg import splu
+
+    lu = splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A")
+    return lambda B: lu.solve(B)
+
+
+_BUILD = {"cholespy": _build_cholespy, "cholmod": _build_cholmod, "scipy": _build_scipy}
+
+
+def factorize(A: sp.spmatrix, backend: str = "auto") -> Factor:
+    """Factorise the SPD matrix ``A`` once (see :class:`Factor`)."""
+    return Factor(A, backend)

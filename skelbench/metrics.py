@@ -52,7 +52,7 @@ def _bucket_edges(r: np.ndarray, ratio: float) -> np.ndarray:
     return rmax / ratio ** np.arange(k + 1)
 
 
-def union_f(points, centers, radii, *, ratio: float = 1.5, k0: int = 8) -> np.ndarray:
+def union_f(points, centers, radii, *, ratio: float = 1.5, k0: int = 8, return_index: bool = False):
     """The union-of-balls function of eq. (6), computed exactly.
 
     ``f(z) = min_j (|z − c_j| − R_j)``: negative inside the union of the balls ``B(c_j, R_j)``,
@@ -66,6 +66,7 @@ def union_f(points, centers, radii, *, ratio: float = 1.5, k0: int = 8) -> np.nd
     Returns
     -------
     f : (q,) float64
+    index : (q,) int64, only with ``return_index`` — the minimising ball of each point.
 
     Notes
     -----
@@ -78,11 +79,13 @@ def union_f(points, centers, radii, *, ratio: float = 1.5, k0: int = 8) -> np.nd
     Z = _points("points", points)
     c, r = _balls(centers, radii)
     best = np.full(len(Z), np.inf)
+    arg = np.zeros(len(Z), np.int64)
     if len(Z) == 0:
-        return best
+        return (best, arg) if return_index else best
     if len(Z) == len(c):
         # ball i is a candidate of point i: a tight first bound when points are the mesh vertices
         best = np.linalg.norm(Z - c, axis=1) - r
+        arg = np.arange(len(Z))
     edges = _bucket_edges(r, ratio)
     bucket = np.clip(np.searchsorted(-edges, -r, side="right") - 1, 0, len(edges) - 1)
     for b in np.unique(bucket):
@@ -94,13 +97,17 @@ def union_f(points, centers, radii, *, ratio: float = 1.5, k0: int = 8) -> np.nd
         while todo.size:
             d, j = tree.query(Z[todo], k=K, workers=-1)
             d, j = d.reshape(len(todo), K), j.reshape(len(todo), K)
-            val = (d - r[idx][j]).min(axis=1)
-            best[todo] = np.minimum(best[todo], val)
+            vals = d - r[idx][j]
+            a = vals.argmin(axis=1)
+            val = vals[np.arange(len(todo)), a]
+            better = val < best[todo]
+            best[todo[better]] = val[better]
+            arg[todo[better]] = idx[j[better, a[better]]]
             if K == len(idx):
                 break
             todo = todo[best[todo] > d[:, -1] - rb]
             K = min(2 * K, len(idx))
-    return best
+    return (best, arg) if return_index else best
 
 
 def epsilon(points, centers, radii) -> float:

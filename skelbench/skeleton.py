@@ -49,6 +49,7 @@ from tqdm.auto import tqdm
 
 from .errors import SkeletonError, SkelbenchError
 from .mesh import Mesh, vertex_adjacency, vertex_normals
+from .segments import group_argmax
 
 log = logging.getLogger(__name__)
 
@@ -187,17 +188,6 @@ class _TetVerdicts:
         return self.state[t] == 1
 
 
-def _group_argmax(key: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Arg-max of ``key`` in each group ``key[starts[g]:starts[g+1]]``; also the group maxima."""
-    gmax = np.maximum.reduceat(key, starts)
-    first = np.flatnonzero(key == np.repeat(gmax, np.diff(np.r_[starts, len(key)])))
-    grp = np.searchsorted(starts, first, side="right") - 1
-    keep = np.r_[True, grp[1:] != grp[:-1]]
-    j = np.empty(len(starts), np.int64)
-    j[grp[keep]] = first[keep]
-    return j, gmax
-
-
 def _select_lazy(n, pi, pt, dist, key, verdicts):
     """Per vertex, the candidate of largest ``key`` that passes ``verdicts``.
 
@@ -212,7 +202,7 @@ def _select_lazy(n, pi, pt, dist, key, verdicts):
     starts = np.flatnonzero(np.r_[True, pi[1:] != pi[:-1]])
     verts = pi[starts]
     chosen = np.full(n, -1, np.int64)
-    j, _ = _group_argmax(key, starts)
+    j, _ = group_argmax(key, starts)
     ok = verdicts.good(pt[j], dist[j])
     chosen[verts[ok]] = j[ok]
     if not ok.all():
@@ -224,7 +214,7 @@ def _select_lazy(n, pi, pt, dist, key, verdicts):
         if sub.size:
             k2 = key[sub]
             s2 = np.flatnonzero(np.r_[True, pi[sub][1:] != pi[sub][:-1]])
-            j2, _ = _group_argmax(k2, s2)
+            j2, _ = group_argmax(k2, s2)
             chosen[pi[sub][s2]] = sub[j2]
     sel = chosen >= 0
     return sel, pt[np.where(sel, chosen, 0)]

@@ -1,0 +1,139 @@
+"""Self-intersection removal: the evolution towards the union of the medial balls (paper §4,
+eqs. 6–10; SPEC §1.6).
+
+Scheme (9) with the block operator of eq. (4) and F = 0 on the skeletal rows reduces to
+
+    x ← x + τ (I + L)⁻¹ F(x),      F_i = −(|x_i − s_p| − R_p) (x_i − s_p) / |x_i − s_p|,
+
+reusing the factor of eq. (5); S^d stays fixed as the anchor.  ``F_i`` is the exact −f∇f of the
+chosen ball ``p(i)``: eq. (10) as printed has lost its minus sign (it is the gradient) and is not
+normalised (SPEC §1.6 [inf]); with ``τ = 1`` an isolated vertex lands on its sphere.
+
+``p(i)`` (``candidates``):
+* ``"paper"`` (default) — eq. (10): the signed argmin of ``|x_i − s_j| − R_j`` over the ``j`` with
+  ``|x_j − x_i| ≤ R_i``, from a kd-tree on the current ``x`` rebuilt every iteration;
+* ``"exact"`` — the argmin over all balls (the exact f of eq. 6; kd-trees on S^d, built once).
+
+Stopping [inf; the paper gives none, it reports 10–50 iterations]: after ``max_iter``
+iterations, or when ``max |f| < tol_max_f × bbox diagonal``, or when ε stalls (relative decrease
+below ``stall`` in one iteration).  ε (exact) and the self-intersection count are recorded per
+iteration; recording is timed apart from the iteration itself.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+from tqdm.auto import tqdm
+
+from .errors import SkelbenchError
+from .laplacian import Factor
+from .metrics import self_intersections, union_f
+from .segments import group_argmin
+
+log = logging.getLogger(__name__)
+
+
+def paper_argmin(X: np.ndarray, Sd: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """``p(i)`` of eq. (10): argmin_j (|x_i − s_j| − R_j) over j with |x_j − x_i| ≤ R_i, (n,) int64.
+
+    The neighbours within ``R_i`` come from a kd-tree of the current X (rebuilt every call, as
+    the paper does); the candidate lists are flattened and reduced per vertex in one pass.
+    j = i is always a candidate (its distance is 0).
+    """
+    tree = cKDTree(X)
+    lists = tree.query_ball_point(X, R, return_sorted=False, workers=-1)
+    counts = np.fromiter((len(c) for c in lists), dtype=np.int64, count=len(X))
+    j = np.concatenate(lists).astype(np.int64)
+    i = np.repeat(np.arange(len(X)), counts)
+    D = X[i]
+    D -= Sd[j]
+    g = np.sqrt(np.einsum("ij,ij->i", D, D)) - R[j]
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    k, _ = group_argmin(g, starts)
+    return j[k]
+
+
+def exact_argmin(X: np.ndarray, Sd: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """argmin_j (|x_i − s_j| − R_j) over all balls, (n,) int64."""
+    return union_f(X, Sd, R, return_index=True)[1]
+
+
+def antigradient(X: np.ndarray, Sd: np.ndarray, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``F_i = −(|x_i − s_p| − R_p)(x_i − s_p)/|x_i − s_p|`` (exact −f∇f of ball p), (n, 3)."""
+    d = X - Sd[p]
+    L = np.linalg.norm(d, axis=1)
+    u = np.divide(d, L[:, None], out=np.zeros_like(d), where=L[:, None] > 0)
+    return -(L - R[p])[:, None] * u
+
+
+def evolve(
+    X0: np.ndarray,
+    Sd: np.ndarray,
+    R: np.ndarray,
+    F: np.ndarray,
+    factor: Factor,
+    *,
+    tau: float = 1.0,
+    max_iter: int = 50,
+    tol_max_f: float = 1e-4,
+    stall: float = 1e-3,
+    candidates: str = "paper",
+    record: bool = True,
+    progress: bool | None = None,
+) -> tuple[np.ndarray, list[dict]]:
+    """Run evolution (9) from ``X0`` (n, 3) towards the union of the balls (Sd (n, 3), R (n,)).
+
+    Parameters
+    ----------
+    F : (m, 3) faces (for the self-intersection count); factor : the factor of ``I + L``.
+    tau : step (τ = 1 with the normalised F; SPEC §1.6).
+    max_iter, tol_max_f, stall : the stopping rule (see the module docstring).
+    candidates : ``"paper"`` (eq. 10) or ``"exact"``.
+    record : record exact ε and self-intersections every iteration (else only what stopping needs).
+
+    Returns
+    -------
+    X : (n, 3) the evolved vertices.
+    history : one dict per state, starting with iteration 0 (the input): ``iteration``, ``eps``,
+        ``eps_max``, ``self_intersections`` (when recorded), ``t_iter_s`` (the step alone).
+    """
+    if candidates not in ("paper", "exact"):
+        raise SkelbenchError(f"unknown evolution candidates {candidates!r}; use 'paper' or 'exact'")
+    if not (tau > 0) or max_iter < 0:
+        raise SkelbenchError(f"evolution needs tau > 0 and max_iter >= 0, got {tau}, {max_iter}")
+    X = np.array(X0, dtype=np.float64)
+    Sd = np.asarray(Sd, dtype=np.float64)
+    R = np.asarray(R, dtype=np.float64)
+    diag = float(np.linalg.norm(X.max(0) - X.min(0)))
+    pick = paper_argmin if candidates == "paper" else exact_argmin
+
+    def measure(it, t_iter):
+        f = union_f(X, Sd, R)
+        row = {"iteration": it, "eps": float(np.abs(f).sum()), "eps_max": float(np.abs(f).max()), "t_iter_s": t_iter}
+        if record:
+            row["self_intersections"] = self_intersections(X, F)
+        return row
+
+    history = [measure(0, 0.0)]
+    show = (max_iter >= 20) if progress is None else progress
+    bar = tqdm(range(1, max_iter + 1), desc="evolution", disable=not show, leave=False)
+    for it in bar:
+        t0 = time.perf_counter()
+        p = pick(X, Sd, R)
+        X = X + tau * factor.solve(antigradient(X, Sd, R, p))
+        t_iter = time.perf_counter() - t0
+        if not np.isfinite(X).all():
+            raise SkelbenchError(f"evolution produced NaN/Inf at iteration {it}; lower tau (now {tau})")
+        row = measure(it, t_iter)
+        history.append(row)
+        bar.set_postfix(eps=f"{row['eps']:.3g}")
+        prev = history[-2]["eps"]
+        if row["eps_max"] < tol_max_f * diag:
+            break
+        if prev > 0 and (prev - row["eps"]) / prev < stall:
+            break
+    bar.close()
+    return X, history

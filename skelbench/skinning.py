@@ -1,0 +1,164 @@
+"""Skinning weights and linear blend skinning (SSD) — SPEC §2, paper §2 ("[MTLT88, LCJ94]").
+
+Weights are ``(n, B)`` float64 arrays with rows ≥ 0 summing to 1, for any points: the mesh
+vertices ``x_i`` (SSD of the mesh, Fig. 12/13c) or the skeletal vertices ``s_i`` (SSD of the
+skeletal mesh, §2b — SPEC §9: weights taken at ``s_i``, not at ``x_i``).
+
+* :func:`rigid_weights` — the nearest bone.
+* :func:`distance_weights` — ``w_b ∝ d(p, bone_b)^−q`` on the ``k`` nearest bones.
+* :func:`logistic_weights` — a two-bone chain: the child's weight ``σ(4 s / width)`` with ``s`` the
+  signed distance past the joint along the child bone (SPEC §9's ``σ(4x/0.5)``).
+* :func:`heat_weights` — Pinocchio's bone heat: ``(L + diag(H a)) w_b = H a p_b`` on the surface.
+
+:func:`lbs` applies ``x' = Σ_b w_ib (R_b x + t_b)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import SkelbenchError
+from .rig import Rig, RigError, point_segment_distance
+
+
+def _check_points(P) -> np.ndarray:
+    P = np.ascontiguousarray(P, dtype=np.float64)
+    if P.ndim != 2 or P.shape[1] != 3 or not np.isfinite(P).all():
+        raise SkelbenchError("weights need finite (n, 3) points")
+    return P
+
+
+def normalize_rows(W: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
+    """Rows ≥ 0 summing to 1; a zero row takes ``fallback``'s row (else it is an error)."""
+    W = np.clip(W, 0.0, None)
+    s = W.sum(axis=1, keepdims=True)
+    zero = s[:, 0] <= 0
+    if zero.any():
+        if fallback is None:
+            raise SkelbenchError(f"{int(zero.sum())} points got no weight from any bone")
+        W[zero] = fallback[zero]
+        s = W.sum(axis=1, keepdims=True)
+    return W / s
+
+
+def rigid_weights(P, rig: Rig) -> np.ndarray:
+    """One-hot weights of the nearest bone, (n, B)."""
+    D, _ = point_segment_distance(_check_points(P), rig.heads, rig.tails)
+    W = np.zeros_like(D)
+    W[np.arange(len(D)), D.argmin(axis=1)] = 1.0
+    return W
+
+
+def distance_weights(P, rig: Rig, *, power: float = 4.0, k: int = 4) -> np.ndarray:
+    """Smooth distance falloff ``w_b ∝ d(p, bone_b)^(−power)`` on the ``k`` nearest bones [inf]."""
+    if power <= 0 or k < 1:
+        raise SkelbenchError("distance weights need power > 0 and k >= 1")
+    D, _ = point_segment_distance(_check_points(P), rig.heads, rig.tails)
+    scale = float(np.linalg.norm(rig.joints.max(0) - rig.joints.min(0)))
+    D = np.maximum(D, 1e-9 * scale)
+    W = D ** (-power)
+    if k < rig.n_bones:
+        cut = np.partition(D, k - 1, axis=1)[:, k - 1 : k]
+        W[D > cut] = 0.0
+    return normalize_rows(W)
+
+
+def logistic_weights(P, rig: Rig, *, width: float = 0.5) -> np.ndarray:
+    """Two-bone chain: child weight ``σ(4 s / width)``, parent ``1 − σ`` (SPEC §2, §9).
+
+    ``s = (p − j)·d`` with ``j`` the shared joint and ``d`` the child bone's unit direction;
+    ``width`` is the length over which the weight goes from 12% to 88%.
+    """
+    if rig.n_bones != 2 or rig.parents[1] != 0:
+        raise RigError("logistic weights need a two-bone chain (bone 1 the child of bone 0); use distance or heat weights")
+    if not width > 0:
+        raise SkelbenchError(f"logistic width must be > 0, got {width}")
+    P = _check_points(P)
+    j = rig.heads[1]
+    d = rig.tails[1] - j
+    d = d / np.linalg.norm(d)
+    s = (P - j) @ d
+    w1 = 0.5 * (1.0 + np.tanh(2.0 * s / width))  # σ(4s/width), overflow-free
+    return np.stack([1.0 - w1, w1], axis=1)
+
+
+def heat_weights(V, F, rig: Rig, *, heat: float = 1.0, visibility: bool = True) -> np.ndarray:
+    """Pinocchio's bone-heat weights on a closed surface (SPEC §2 option 3).
+
+    Solves ``(L + diag(H a)) w_b = H a p_b`` for every bone at once with one sparse Cholesky
+    factorisation; ``L`` is the cotan Laplacian (cot α + cot β), ``a_i`` the 1-ring area sum
+    ``Σ|e1 × e2|``, ``p_b`` marks the vertices whose nearest bone is b (ties within 1.0001),
+    ``H_i = heat / d_i²`` when the segment to the nearest bone point leaves the mesh nowhere
+    (``visibility``, ray-cast with open3d; Pinocchio's cone test is not applied [inf]), else 0.
+    Weights are clipped to [0, 1], those below 1e-8 dropped, rows normalised.
+    """
+    from .laplacian import cotan_laplacian, factorize
+    import scipy.sparse as sp
+
+    V = _check_points(V)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    D, s = point_segment_distance(V, rig.heads, rig.tails)
+    dmin = D.min(axis=1)
+    P = (D <= dmin[:, None] * 1.0001).astype(float)
+    vis = np.ones(len(V), bool)
+    if visibility:
+        b = D.argmin(axis=1)
+        Q = rig.heads[b] + s[np.arange(len(V)), b, None] * (rig.tails[b] - rig.heads[b])
+        vis = _segments_clear(V, F, V, Q)
+    scale = float(np.linalg.norm(V.max(0) - V.min(0)))
+    H = np.where(vis, heat / np.maximum(dmin, 1e-9 * scale) ** 2, 0.0)
+    if not (H > 0).any():
+        raise RigError("no vertex sees its nearest bone: are the bones inside the mesh?")
+    cross = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    a = np.bincount(F.ravel(), weights=np.repeat(cross, 3), minlength=len(V))
+    A = cotan_laplacian(V, F) + sp.diags(H * a)
+    W = factorize(A).solve(H[:, None] * a[:, None] * P)
+    W = np.clip(W, 0.0, 1.0)
+    W[W < 1e-8] = 0.0
+    return normalize_rows(W, fallback=P / P.sum(axis=1, keepdims=True))
+
+
+def _segments_clear(V, F, A, B) -> np.ndarray:
+    """Whether each segment A_i → B_i starts on the surface and never crosses it again."""
+    from .raycast import first_hit_distance
+
+    d = B - A
+    L = np.linalg.norm(d, axis=1)
+    u = np.divide(d, L[:, None], out=np.zeros_like(d), where=L[:, None] > 0)
+    eps = 1e-6 * float(np.linalg.norm(V.max(0) - V.min(0)))
+    t = first_hit_distance(V, F, A + eps * u, u)
+    return ~(t < L - 2 * eps)
+
+
+def lbs(P, W, R, t) -> np.ndarray:
+    """Linear blend skinning ``x'_i = Σ_b W_ib (R_b x_i + t_b)``.
+
+    Parameters
+    ----------
+    P : (n, 3) rest points; W : (n, B) weights; R : (B, 3, 3), t : (B, 3) bone transforms.
+
+    Returns
+    -------
+    (n, 3) float64 — computed as one (n, B) × (B, 12) product and a per-point affine map.
+    """
+    P = _check_points(P)
+    W = np.asarray(W, float)
+    if W.shape != (len(P), len(R)):
+        raise SkelbenchError(f"weights must be (n, B) = ({len(P)}, {len(R)}), got {W.shape}")
+    A = W @ np.concatenate([R.reshape(len(R), 9), t], axis=1)  # (n, 12)
+    M = A[:, :9].reshape(-1, 3, 3)
+    return np.einsum("nij,nj->ni", M, P) + A[:, 9:]
+
+
+def lbs_jacobians(W, R) -> np.ndarray:
+    """The SSD Jacobian ``Σ_b W_ib R_b`` per point, (n, 3, 3)."""
+    return (np.asarray(W, float) @ R.reshape(len(R), 9)).reshape(-1, 3, 3)
+
+
+WEIGHTS = {"rigid": rigid_weights, "distance": distance_weights, "logistic": logistic_weights}
+
+
+def point_weights(P, rig: Rig, kind: str = "distance", **params) -> np.ndarray:
+    """Weights of ``kind`` in {"rigid", "distance", "logistic"} evaluated at points ``P``."""
+    if kind not in WEIGHTS:
+        raise SkelbenchError(f"unknown point weights {kind!r}; use one of {', '.join(WEIGHTS)} (or 'heat' on a mesh)")
+    return WEIGHTS[kind](P, rig, **params)

@@ -1,0 +1,108 @@
+"""Stick figures, poses, forward kinematics."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import requires_data
+from skelbench.rig import (Pose, Rig, RigError, axis_angle, forward_kinematics, load_rig, quaternion_matrix,
+                           rig_from_dict, two_bone_rig)
+from skelbench.shapes import ellipsoid
+
+
+def chain():
+    return rig_from_dict({"joints": {"a": [0, 0, 0], "b": [1, 0, 0], "c": [2, 0, 0]},
+                          "bones": [{"name": "ab", "from": "a", "to": "b"}, {"name": "bc", "from": "b", "to": "c"}]})
+
+
+def random_rotation(seed):
+    Q = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))[0]
+    return Q * np.sign(np.linalg.det(Q))
+
+
+@requires_data
+def test_tgf_rigs_load_as_trees():
+    from skelbench.data import fetch
+
+    arm = load_rig(fetch("arm_tgf"))
+    assert (len(arm.joints), arm.n_bones) == (5, 4)
+    assert arm.parents.tolist() == [-1, 0, 1, 2]
+    ele = load_rig(fetch("elephant_tgf"))
+    assert len(ele.joints) == 25 and ele.n_bones >= 20
+    assert (ele.parents < np.arange(ele.n_bones)).all()  # parents before children
+
+
+def test_yaml_rig(tmp_path):
+    p = tmp_path / "r.yaml"
+    p.write_text("joints: {hip: [0, 0, 0], knee: [0, -1, 0], foot: [0, -2, 0]}\n"
+                 "bones:\n  - {name: shin, from: knee, to: foot}\n  - {name: thigh, from: hip, to: knee}\n")
+    r = load_rig(p)
+    assert r.names == ("thigh", "shin") and r.parents.tolist() == [-1, 0]
+
+
+@pytest.mark.parametrize("bad,msg", [
+    ({"joints": {"a": [0, 0, 0]}}, "needs 'joints'"),
+    ({"joints": {"a": [0, 0, 0], "b": [1, 0, 0]}, "bones": [{"from": "a", "to": "z"}]}, "must name joints"),
+    ({"joints": {"a": [0, 0, 0], "b": [0, 0, 0]}, "bones": [{"from": "a", "to": "b"}]}, "zero length"),
+])
+def test_bad_rigs(bad, msg):
+    with pytest.raises(RigError, match=msg):
+        rig_from_dict(bad)
+
+
+def test_unknown_rig_format(tmp_path):
+    with pytest.raises(RigError, match="unknown rig format"):
+        load_rig(tmp_path / "r.bvh")
+
+
+def test_identity_pose_gives_identity_transforms():
+    R, t = forward_kinematics(chain(), Pose.identity(chain()))
+    np.testing.assert_array_equal(R, np.repeat(np.eye(3)[None], 2, 0))
+    np.testing.assert_array_equal(t, 0)
+
+
+def test_child_rotates_about_its_head_and_follows_its_parent():
+    r = chain()
+    pose = Pose.from_spec(r, {"bones": {"ab": {"axis": [0, 0, 1], "angle_deg": 90}}})
+    R, t = forward_kinematics(r, pose)
+    tip = R[1] @ r.joints[2] + t[1]
+    np.testing.assert_allclose(tip, [0, 2, 0], atol=1e-12)  # the whole chain swings about a
+    pose2 = Pose.from_spec(r, {"bones": {"bc": {"axis": [0, 0, 1], "angle_deg": 90}}})
+    R2, t2 = forward_kinematics(r, pose2)
+    np.testing.assert_allclose(R2[1] @ r.joints[2] + t2[1], [1, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(R2[1] @ r.joints[1] + t2[1], r.joints[1], atol=1e-12)  # the joint stays
+
+
+def test_rigid_pose_moves_every_bone_rigidly():
+    r = chain()
+    Q, t = random_rotation(0), np.array([0.3, -2.0, 5.0])
+    R, T = forward_kinematics(r, Pose.rigid(r, Q, t))
+    for b in range(r.n_bones):
+        np.testing.assert_allclose(R[b], Q, atol=1e-14)
+        np.testing.assert_allclose(T[b], t, atol=1e-12)
+
+
+def test_quaternion_and_axis_angle_agree():
+    q = [np.cos(np.pi / 8), 0, np.sin(np.pi / 8), 0]  # 45° about y
+    np.testing.assert_allclose(quaternion_matrix(q), axis_angle([0, 1, 0], 45), atol=1e-14)
+
+
+@pytest.mark.parametrize("spec,msg", [
+    ({"bones": {"ab": {"matrix": [[2, 0, 0], [0, 1, 0], [0, 0, 1]]}}}, "not a rotation"),
+    ({"bones": {"ab": {"matrix": [[-1, 0, 0], [0, 1, 0], [0, 0, 1]]}}}, "not a rotation"),
+    ({"bones": {"nope": {"axis": [0, 0, 1], "angle_deg": 3}}}, "unknown bone 'nope'"),
+    ({"bones": {"ab": {"axis": [0, 0, 1], "angle_deg": float("nan")}}}, "finite"),
+    ({"bones": {"ab": {"axis": [0, 0, 0], "angle_deg": 3}}}, "non-zero"),
+    ({"bones": {"ab": {"quaternion": [float("nan"), 0, 0, 1]}}}, "quaternion"),
+    ({"bones": {"ab": {"spin": 3}}}, "needs axis"),
+    ({"pose": {}}, "unknown pose keys"),
+])
+def test_bad_poses(spec, msg):
+    with pytest.raises(RigError, match=msg):
+        Pose.from_spec(chain(), spec)
+
+
+def test_two_bone_rig_on_the_ellipsoid_runs_along_the_long_axis():
+    r = two_bone_rig(ellipsoid(40, 21).V)
+    np.testing.assert_allclose(r.joints, [[-1, 0, 0], [0, 0, 0], [1, 0, 0]], atol=1e-12)
+    assert r.names == ("left", "right") and r.parents.tolist() == [-1, 0]

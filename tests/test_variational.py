@@ -1,0 +1,133 @@
+"""The paper's method on the Fig. 13 case: invariants first, then the measured thresholds."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skelbench import epsilon, extract_skeleton, self_intersections
+from skelbench.cases import fig12, fig13, prepare
+from skelbench.evolution import evolve
+from skelbench.reconstruction import precompute, reconstruct, triangle_maps
+from skelbench.rig import Pose, forward_kinematics
+from skelbench.skinning import lbs
+
+
+@pytest.fixture(scope="module")
+def f13():
+    p = prepare(fig13())
+    return p, precompute(p.case.mesh, p.skel)
+
+
+def random_rigid(seed):
+    rng = np.random.default_rng(seed)
+    Q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    return Q * np.sign(np.linalg.det(Q)), rng.normal(size=3) * 3
+
+
+def test_identity_pose_gives_the_rest_mesh(f13):
+    p, pre = f13
+    R, t = forward_kinematics(p.case.rig, Pose.identity(p.case.rig))
+    Sd = lbs(p.skel.centers, p.W_skel, R, t)
+    np.testing.assert_allclose(reconstruct(pre, Sd), p.case.mesh.V, atol=1e-10, rtol=0)  # measured 1.6e-14
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_rigid_motion_of_every_bone_moves_the_mesh_rigidly(f13, seed):
+    p, pre = f13
+    Q, tr = random_rigid(seed)
+    R, t = forward_kinematics(p.case.rig, Pose.rigid(p.case.rig, Q, tr))
+    Sd = lbs(p.skel.centers, p.W_skel, R, t)
+    np.testing.assert_allclose(reconstruct(pre, Sd), p.case.mesh.V @ Q.T + tr, atol=1e-8, rtol=0)
+
+
+def test_uniform_scaling_of_the_skeleton_keeps_every_radius(f13):
+    p, pre = f13
+    lam = 1.7
+    Sd = lam * p.skel.centers + [0.5, 0.0, -1.0]
+    M, bad = triangle_maps(p.skel.centers, Sd, p.case.mesh.F, min_edge=pre.min_edge, adjacency=pre.adjacency)
+    # M_T = I for every triangle, fallbacks included; near-degenerate frames (sin ~ 1e-6) amplify rounding
+    # to 6e-10 (measured), hence the tolerance
+    np.testing.assert_allclose(M, np.repeat(np.eye(3)[None], len(M), 0), atol=1e-8)
+    _, XF, _ = reconstruct(pre, Sd, return_fragments=True)
+    F = p.case.mesh.F
+    dist = np.linalg.norm(XF - Sd[F], axis=2)
+    np.testing.assert_allclose(dist, p.skel.radii[F], atol=1e-12)  # every fragment keeps R_i
+
+
+def test_degenerate_skeletal_triangles_are_a_small_fraction(f13):
+    p, pre = f13
+    _, _, bad = reconstruct(pre, p.Sd, return_fragments=True)
+    assert 0.005 < bad.mean() < 0.03  # measured 1.5% (292 of 19,600); SPEC: about 2%
+
+
+def test_inputs_are_not_modified(f13):
+    p, pre = f13
+    S0, V0 = p.skel.centers.copy(), p.case.mesh.V.copy()
+    Sd = p.Sd.copy()
+    reconstruct(pre, Sd)
+    np.testing.assert_array_equal(Sd, p.Sd)
+    np.testing.assert_array_equal(p.skel.centers, S0)
+    np.testing.assert_array_equal(p.case.mesh.V, V0)
+
+
+def test_scipy_backend_agrees_with_cholespy(f13):
+    p, pre = f13
+    pre2 = precompute(p.case.mesh, p.skel, backend="scipy")
+    np.testing.assert_allclose(reconstruct(pre2, p.Sd), reconstruct(pre, p.Sd), atol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def f13_eps(f13):
+    p, pre = f13
+    R = p.skel.radii
+    X = reconstruct(pre, p.Sd)
+    Xssd = lbs(p.case.mesh.V, p.W_mesh, p.R, p.t)
+    return {"ssd": epsilon(Xssd, p.Sd, R), "var": epsilon(X, p.Sd, R), "X": X, "Xssd": Xssd}
+
+
+def test_fig13_variational_beats_ssd_threefold(f13_eps):
+    # acceptance: ε(variational) ≤ ε(SSD)/3 (paper 5.3×). Measured: SSD 12.58, variational 1.70 (7.4×).
+    assert f13_eps["var"] <= f13_eps["ssd"] / 3
+    assert 10.0 < f13_eps["ssd"] < 15.0  # measured 12.58 (SPEC §9's prototype: 12.6)
+    assert f13_eps["var"] < 2.2  # measured 1.70; margin 30%
+
+
+def test_fig13_evolution_lowers_eps_tenfold_without_new_self_intersections(f13, f13_eps):
+    p, pre = f13
+    rest_pairs = self_intersections(p.case.mesh.V, p.case.mesh.F)
+    X, hist = evolve(f13_eps["X"], p.Sd, p.skel.radii, p.case.mesh.F, pre.factor, max_iter=50, progress=False)
+    eps = np.array([h["eps"] for h in hist])
+    assert len(hist) - 1 <= 50
+    assert eps[-1] <= eps[0] / 10  # acceptance; measured 1.70 → 0.040 in 4 iterations (43×), stopped by max|f|
+    assert max(h["self_intersections"] for h in hist) <= rest_pairs == 0  # measured 0 at every iteration
+    # ε never rises by more than 1e-9 of its start (measured: strictly decreasing, largest step −0.022)
+    assert np.diff(eps).max() <= 1e-9 * eps[0]
+    assert all(h["t_iter_s"] > 0 for h in hist[1:])
+
+
+def test_evolution_runs_to_the_cap_and_keeps_decreasing(f13, f13_eps):
+    p, pre = f13
+    X, hist = evolve(f13_eps["X"], p.Sd, p.skel.radii, p.case.mesh.F, pre.factor, max_iter=12, tol_max_f=0.0,
+                     stall=0.0, record=False, progress=False)
+    eps = np.array([h["eps"] for h in hist])
+    assert len(hist) == 13 and "self_intersections" not in hist[0]
+    assert np.diff(eps).max() <= 1e-9 * eps[0]
+    assert eps[-1] < eps[0] / 100  # measured 1.70 → 0.006 after 12 iterations
+
+
+def test_exact_candidates_agree_with_the_paper_candidates(f13, f13_eps):
+    p, pre = f13
+    a, _ = evolve(f13_eps["X"], p.Sd, p.skel.radii, p.case.mesh.F, pre.factor, max_iter=3, record=False, progress=False)
+    b, _ = evolve(f13_eps["X"], p.Sd, p.skel.radii, p.case.mesh.F, pre.factor, max_iter=3, record=False,
+                  candidates="exact", progress=False)
+    assert np.abs(a - b).max() < 1e-3 * p.case.mesh.bbox_diagonal  # measured: same ε to 4 digits
+
+
+def test_fig12_case_runs_and_variational_beats_ssd():
+    p = prepare(fig12())
+    pre = precompute(p.case.mesh, p.skel)
+    X = reconstruct(pre, p.Sd)
+    Xssd = lbs(p.case.mesh.V, p.W_mesh, p.R, p.t)
+    assert (p.case.mesh.n_faces, p.case.mesh.n_vertices) == (4900, 2452)
+    # measured: SSD 4.06, variational 1.54 (2.6×; the coarser grid has 2.9% degenerate skeletal triangles)
+    assert epsilon(X, p.Sd, p.skel.radii) < epsilon(Xssd, p.Sd, p.skel.radii) / 2
