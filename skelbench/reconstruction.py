@@ -50,61 +50,53 @@ def corner_cotangents(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 def triangle_frames(S: np.ndarray, F: np.ndarray, *, min_edge: float, min_sine: float = 1e-6):
     """Frames ``[v | t1 | t2]`` (m, 3, 3) of the skeletal triangles and a validity mask (m,)."""
-    e1, e2 = S[F[:, 1]] - S[F[:, 0]], S[F[:, 2]] - S[F[:, 0]]
-    l1, l2 = np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1)
-    l3 = np.linalg.norm(S[F[:, 2]] - S[F[:, 1]], axis=1)
+    a = S[F[:, 0]]
+    e1, e2 = S[F[:, 1]] - a, S[F[:, 2]] - a
+    e3 = e2 - e1
+    l1, l2, l3 = (np.sqrt(np.einsum("ij,ij->i", e, e)) for e in (e1, e2, e3))
     ok = (l1 > min_edge) & (l2 > min_edge) & (l3 > min_edge)
-    t1 = np.divide(e1, l1[:, None], out=np.zeros_like(e1), where=ok[:, None])
-    t2 = np.divide(e2, l2[:, None], out=np.zeros_like(e2), where=ok[:, None])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = e1 / l1[:, None], e2 / l2[:, None]
     v = np.cross(t1, t2)
-    ok &= np.linalg.norm(v, axis=1) > min_sine
-    return np.stack([v, t1, t2], axis=2), ok
+    with np.errstate(invalid="ignore"):
+        ok &= np.einsum("ij,ij->i", v, v) > min_sine**2
+    B = np.stack([v, t1, t2], axis=2)
+    B[~ok] = np.eye(3)
+    return B, ok
 
 
-def face_adjacency(F: np.ndarray) -> sp.csr_matrix:
-    """0/1 matrix (m, m) of faces sharing an edge."""
+def face_neighbors(F: np.ndarray) -> np.ndarray:
+    """The face across each edge of each face, (m, 3) int64 (edge c joins corners c and c+1; −1 on a boundary)."""
     m = len(F)
     E = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    fid = np.repeat(np.arange(m), 3)
+    half = np.arange(3 * m)
     order = np.lexsort((E[:, 1], E[:, 0]))
-    E, fid = E[order], fid[order]
-    same = (E[1:] == E[:-1]).all(axis=1)
-    a, b = fid[:-1][same], fid[1:][same]
-    A = sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m))
-    return (A + A.T).tocsr()
+    Es, hs = E[order], half[order]
+    same = (Es[1:] == Es[:-1]).all(axis=1)
+    a, b = hs[:-1][same], hs[1:][same]
+    nb = np.full(3 * m, -1, np.int64)
+    nb[a], nb[b] = b // 3, a // 3
+    return nb.reshape(m, 3)
 
 
 def triangle_maps(S0: np.ndarray, Sd: np.ndarray, F: np.ndarray, *, min_edge: float,
-                  adjacency: sp.csr_matrix | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """``M_T = Bd B0⁻¹`` per triangle (m, 3, 3) and the mask of triangles that had no frame."""
-    B0, ok0 = triangle_frames(S0, F, min_edge=min_edge)
+                  neighbors: np.ndarray | None = None, rest: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``M_T = Bd B0⁻¹`` per triangle (m, 3, 3) and the mask of triangles that had no frame.
+
+    ``rest = (B0_inv, ok0)`` skips recomputing the rest frames (see :func:`precompute`).
+    """
+    if rest is None:
+        B0, ok0 = triangle_frames(S0, F, min_edge=min_edge)
+        B0_inv = np.linalg.inv(B0)
+    else:
+        B0_inv, ok0 = rest
     Bd, okd = triangle_frames(Sd, F, min_edge=min_edge)
     ok = ok0 & okd
-    M = np.repeat(np.eye(3)[None], len(F), axis=0)
-    if ok.any():
-        M[ok] = Bd[ok] @ np.linalg.inv(B0[ok])
-    else:
+    if not ok.any():
         raise SkelbenchError("no skeletal triangle has a frame: the skeletal mesh is degenerate everywhere")
-    bad = ~ok
-    if bad.any():
-        A = adjacency if adjacency is not None else face_adjacency(F)
-        known = ok.copy()
-        flat = M.reshape(-1, 9)
-        for _ in range(32):  # ring by ring outward from the valid triangles
-            todo = ~known
-            if not todo.any():
-                break
-            cnt = A @ known.astype(float)
-            acc = A @ (flat * known[:, None])
-            fill = todo & (cnt > 0)
-            if not fill.any():
-                break
-            flat[fill] = acc[fill] / cnt[fill, None]
-            known |= fill
-        if not known.all():
-            flat[~known] = flat[ok].mean(axis=0)
-        M = flat.reshape(-1, 3, 3)
-    return M, bad
+    M = _batched_matmul(Bd, B0_inv)
+    M = fill_degenerate(M, ok, neighbors if neighbors is not None else face_neighbors(F))
+    return M, ~ok
 
 
 def fragments(X: np.ndarray, S0: np.ndarray, Sd: np.ndarray, R: np.ndarray, F: np.ndarray, M: np.ndarray,
@@ -113,25 +105,46 @@ def fragments(X: np.ndarray, S0: np.ndarray, Sd: np.ndarray, R: np.ndarray, F: n
 
     ``N0`` (n, 3) are the unit radial directions ``(x − s)/R`` (the mesh normal where R = 0).
     """
-    D = N0[F]  # (m, 3, 3): corner directions
-    nd = np.einsum("mab,mcb->mca", M, D)
-    norm = np.linalg.norm(nd, axis=2, keepdims=True)
+    return _fragments(Sd[F], R[F][..., None], N0[F], M)
+
+
+def _batched_matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B`` for stacks of 3×3 matrices (m, 3, 3), as three broadcast multiply-adds
+    (numpy's batched matmul of tiny matrices is several times slower)."""
+    return A[:, :, 0:1] * B[:, 0:1, :] + A[:, :, 1:2] * B[:, 1:2, :] + A[:, :, 2:3] * B[:, 2:3, :]
+
+
+def _fragments(SdF: np.ndarray, RF: np.ndarray, D: np.ndarray, M: np.ndarray) -> np.ndarray:
+    nd = _batched_matmul(D, M.transpose(0, 2, 1))  # row c: M_T applied to corner c's direction
+    norm = np.sqrt(np.einsum("mca,mca->mc", nd, nd))[..., None]
     nd = np.divide(nd, norm, out=D.copy(), where=norm > 0)
-    return Sd[F] + R[F][..., None] * nd
+    return SdF + RF * nd
+
+
+def stitch_operator(F: np.ndarray, cot: np.ndarray, n: int) -> sp.csr_matrix:
+    """The sparse map G (n, 3m) with ``ỹ = G · x^F`` (eq. 5), x^F flattened to rows ``3T + c``.
+
+    Corner c of face T is vertex i with followers j = c+1, k = c+2; it contributes
+    ``(w1 + w2 + 1/N_i) x^F_{i,T} − w1 x^F_{j,T} − w2 x^F_{k,T}`` to ``ỹ_i``, with ``w1`` the
+    cotangent at k and ``w2`` at j.  Built once per mesh; a pose then costs one sparse product.
+    """
+    m = len(F)
+    Ni = np.bincount(F.ravel(), minlength=n).astype(float)
+    rows, cols, vals = [], [], []
+    base = 3 * np.arange(m)
+    for c in range(3):  # three corners, vectorised over faces
+        i = F[:, c]
+        w1, w2 = cot[:, (c + 2) % 3], cot[:, (c + 1) % 3]
+        rows += [i, i, i]
+        cols += [base + c, base + (c + 1) % 3, base + (c + 2) % 3]
+        vals += [w1 + w2 + 1.0 / Ni[i], -w1, -w2]
+    G = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, 3 * m))
+    return G.tocsr()
 
 
 def stitch_rhs(XF: np.ndarray, F: np.ndarray, cot: np.ndarray, n: int) -> np.ndarray:
     """``ỹ`` of eq. (5) from the fragments (m, 3, 3), shape (n, 3)."""
-    Ni = np.bincount(F.ravel(), minlength=n).astype(float)
-    Y = np.zeros((n, 3))
-    for c in range(3):  # corner c of every face is vertex i; j, k follow it
-        i = F[:, c]
-        xi, xj, xk = XF[:, c], XF[:, (c + 1) % 3], XF[:, (c + 2) % 3]
-        w1, w2 = cot[:, (c + 2) % 3], cot[:, (c + 1) % 3]
-        contrib = w1[:, None] * (xi - xj) + w2[:, None] * (xi - xk) + xi / Ni[i][:, None]
-        for d in range(3):
-            Y[:, d] += np.bincount(i, weights=contrib[:, d], minlength=n)
-    return Y
+    return stitch_operator(F, cot, n) @ XF.reshape(-1, 3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,34 +153,95 @@ class Precomputed:
 
     mesh: Mesh
     skel: SkeletalMesh
-    cot: np.ndarray  # (m, 3)
-    factor: Factor
-    adjacency: sp.csr_matrix
+    cot: np.ndarray  # (m, 3) corner cotangents of M
+    factor: Factor  # of I + L
+    neighbors: np.ndarray  # (m, 3) the face across each edge
     min_edge: float
+    B0_inv: np.ndarray  # (m, 3, 3) inverse rest frames (identity where the rest frame is degenerate)
+    rest_ok: np.ndarray  # (m,) the rest skeletal triangle has a frame
+    G: sp.csr_matrix  # (n, 3m) the stitching operator of eq. (5)
+    D: np.ndarray  # (m, 3, 3) the corners' radial directions N0[F]
+    RF: np.ndarray  # (m, 3, 1) the corners' radii R[F]
+    inv_n: np.ndarray  # (n,) 1 / N_i
 
 
 def precompute(mesh: Mesh, skel: SkeletalMesh, *, backend: str = "auto") -> Precomputed:
-    """Cotangents of M, face adjacency and the Cholesky factor of ``I + L`` (done once)."""
+    """Cotangents of M, face neighbours, rest frames, the stitching operator and the Cholesky factor of ``I + L`` (done once)."""
     if skel.n_vertices != mesh.n_vertices or not np.array_equal(skel.faces, mesh.F):
         raise SkelbenchError("the skeletal mesh must have the mesh's vertices and faces (extract it from this mesh)")
     cot = corner_cotangents(mesh.V, mesh.F)
     if not np.isfinite(cot).all():
         raise SkelbenchError("the mesh has zero-area faces (cotangents are infinite); validate it first")
     factor = factorize(stitch_matrix(mesh.V, mesh.F), backend=backend)
-    return Precomputed(mesh, skel, cot, factor, face_adjacency(mesh.F), 1e-9 * mesh.bbox_diagonal)
+    min_edge = 1e-9 * mesh.bbox_diagonal
+    B0, ok0 = triangle_frames(skel.centers, mesh.F, min_edge=min_edge)
+    B0_inv = np.linalg.inv(B0)  # degenerate rest frames are the identity (triangle_frames)
+    G = stitch_operator(mesh.F, cot, mesh.n_vertices)
+    return Precomputed(mesh, skel, cot, factor, face_neighbors(mesh.F), min_edge, B0_inv, ok0, G,
+                       np.ascontiguousarray(skel.normals[mesh.F]), np.ascontiguousarray(skel.radii[mesh.F][..., None]),
+                       1.0 / np.bincount(mesh.F.ravel(), minlength=mesh.n_vertices))
 
 
-def reconstruct(pre: Precomputed, Sd: np.ndarray, *, return_fragments: bool = False):
+def fill_degenerate(M: np.ndarray, ok: np.ndarray, neighbors: np.ndarray) -> np.ndarray:
+    """Give the triangles without a frame (``~ok``) the mean map of their valid edge-neighbours,
+    ring by ring, and the mean of all valid maps to any left over (see the module docstring).
+
+    ``neighbors`` is :func:`face_neighbors` (m, 3).  Work is proportional to the degenerate
+    triangles only.  ``M`` is filled in place and returned.
+    """
+    if ok.all():
+        return M
+    flat = M.reshape(-1, 9)
+    known = ok.copy()
+    todo = np.flatnonzero(~ok)
+    for _ in range(64):  # ring by ring outward from the valid triangles
+        if not todo.size:
+            break
+        nb = neighbors[todo]
+        kn = (nb >= 0) & known[np.maximum(nb, 0)]
+        cnt = kn.sum(axis=1)
+        fill = cnt > 0
+        if not fill.any():
+            break
+        acc = (flat[np.maximum(nb, 0)] * kn[..., None]).sum(axis=1)
+        rows = todo[fill]
+        flat[rows] = acc[fill] / cnt[fill, None]
+        known[rows] = True
+        todo = todo[~fill]
+    if todo.size:
+        flat[todo] = flat[ok].mean(axis=0)
+    return flat.reshape(-1, 3, 3)
+
+
+def reconstruct(pre: Precomputed, Sd: np.ndarray, *, return_fragments: bool = False, kernel: str = "numba"):
     """The deformed mesh ``x^d`` (n, 3) for the deformed skeletal vertices ``Sd`` (n, 3) (eq. 5).
 
-    With ``return_fragments`` also returns ``(x^F (m, 3, 3), degenerate mask (m,))``.
+    ``kernel``: ``"numba"`` (fused compiled passes, :mod:`skelbench.kernels`) or ``"numpy"`` (the
+    reference).  With ``return_fragments`` also returns ``(x^F (m, 3, 3), degenerate mask (m,))``
+    (computed with numpy).
     """
-    Sd = np.asarray(Sd, dtype=np.float64)
+    Sd = np.ascontiguousarray(Sd, dtype=np.float64)
     if Sd.shape != pre.skel.centers.shape or not np.isfinite(Sd).all():
         raise SkelbenchError(f"deformed skeletal vertices must be finite with shape {pre.skel.centers.shape}")
-    M, bad = triangle_maps(pre.skel.centers, Sd, pre.mesh.F, min_edge=pre.min_edge, adjacency=pre.adjacency)
-    XF = fragments(pre.mesh.V, pre.skel.centers, Sd, pre.skel.radii, pre.mesh.F, M, pre.skel.normals)
-    Y = stitch_rhs(XF, pre.mesh.F, pre.cot, pre.mesh.n_vertices)
+    if kernel == "numba" and not return_fragments:
+        from .kernels import stitch_rhs_kernel, triangle_maps_kernel
+
+        m = len(pre.mesh.F)
+        M = np.empty((m, 3, 3))
+        ok = np.empty(m, np.bool_)
+        triangle_maps_kernel(Sd, pre.mesh.F, pre.B0_inv, pre.rest_ok, pre.min_edge, 1e-6, M, ok)
+        if not ok.any():
+            raise SkelbenchError("no skeletal triangle has a frame: the skeletal mesh is degenerate everywhere")
+        M = fill_degenerate(M, ok, pre.neighbors)
+        Y = np.zeros((pre.mesh.n_vertices, 3))
+        stitch_rhs_kernel(Sd, pre.mesh.F, M, pre.D, pre.RF, pre.cot, pre.inv_n, Y)
+    elif kernel in ("numba", "numpy"):
+        M, bad = triangle_maps(pre.skel.centers, Sd, pre.mesh.F, min_edge=pre.min_edge, neighbors=pre.neighbors,
+                               rest=(pre.B0_inv, pre.rest_ok))
+        XF = _fragments(Sd[pre.mesh.F], pre.RF, pre.D, M)
+        Y = pre.G @ XF.reshape(-1, 3)
+    else:
+        raise SkelbenchError(f"unknown reconstruction kernel {kernel!r}; use 'numba' or 'numpy'")
     X = pre.factor.solve(Y)
     if not np.isfinite(X).all():
         raise SkelbenchError("the stitching solve returned NaN/Inf")

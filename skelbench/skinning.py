@@ -149,6 +149,23 @@ def lbs(P, W, R, t) -> np.ndarray:
     return np.einsum("nij,nj->ni", M, P) + A[:, 9:]
 
 
+def lbs_matrix(P, W) -> np.ndarray:
+    """libigl's LBS matrix (n, 4B) of rest points P (n, 3) and weights W (n, B): then
+    ``lbs(P, W, R, t) == lbs_matrix(P, W) @ stack_transforms(R, t)`` — one product per pose."""
+    import igl
+
+    P = _check_points(P)
+    W = np.ascontiguousarray(W, dtype=np.float64)
+    if W.ndim != 2 or len(W) != len(P):
+        raise SkelbenchError(f"weights must be (n, B) with n = {len(P)}, got {W.shape}")
+    return igl.lbs_matrix(P, W)
+
+
+def stack_transforms(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The (4B, 3) stack of transposed ``[R_b | t_b]`` that :func:`lbs_matrix` multiplies."""
+    return np.concatenate([np.transpose(R, (0, 2, 1)), t[:, None, :]], axis=1).reshape(-1, 3)
+
+
 def lbs_jacobians(W, R) -> np.ndarray:
     """The SSD Jacobian ``Σ_b W_ib R_b`` per point, (n, 3, 3)."""
     return (np.asarray(W, float) @ R.reshape(len(R), 9)).reshape(-1, 3, 3)

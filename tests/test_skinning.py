@@ -66,3 +66,14 @@ def test_lbs_identity_and_rigid(ell):
     Q *= np.sign(np.linalg.det(Q))
     R, t = forward_kinematics(rig, Pose.rigid(rig, Q, [1.0, 2.0, 3.0]))
     np.testing.assert_allclose(lbs(m.V, W, R, t), m.V @ Q.T + [1.0, 2.0, 3.0], atol=1e-12)
+
+
+def test_lbs_matrix_equals_lbs(ell):
+    from skelbench.skinning import lbs_matrix, stack_transforms
+
+    m, rig = ell
+    W = point_weights(m.V, rig, "logistic")
+    Q = np.linalg.qr(np.random.default_rng(5).normal(size=(3, 3)))[0]
+    R = np.stack([np.eye(3), Q * np.sign(np.linalg.det(Q))])
+    t = np.array([[0.0, 0, 0], [1.0, -2.0, 0.5]])
+    np.testing.assert_allclose(lbs_matrix(m.V, W) @ stack_transforms(R, t), lbs(m.V, W, R, t), atol=1e-13)

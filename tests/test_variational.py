@@ -44,7 +44,7 @@ def test_uniform_scaling_of_the_skeleton_keeps_every_radius(f13):
     p, pre = f13
     lam = 1.7
     Sd = lam * p.skel.centers + [0.5, 0.0, -1.0]
-    M, bad = triangle_maps(p.skel.centers, Sd, p.case.mesh.F, min_edge=pre.min_edge, adjacency=pre.adjacency)
+    M, bad = triangle_maps(p.skel.centers, Sd, p.case.mesh.F, min_edge=pre.min_edge, neighbors=pre.neighbors)
     # M_T = I for every triangle, fallbacks included; near-degenerate frames (sin ~ 1e-6) amplify rounding
     # to 6e-10 (measured), hence the tolerance
     np.testing.assert_allclose(M, np.repeat(np.eye(3)[None], len(M), 0), atol=1e-8)
@@ -131,3 +131,9 @@ def test_fig12_case_runs_and_variational_beats_ssd():
     assert (p.case.mesh.n_faces, p.case.mesh.n_vertices) == (4900, 2452)
     # measured: SSD 4.06, variational 1.54 (2.6×; the coarser grid has 2.9% degenerate skeletal triangles)
     assert epsilon(X, p.Sd, p.skel.radii) < epsilon(Xssd, p.Sd, p.skel.radii) / 2
+
+
+def test_numba_kernel_equals_the_numpy_reference(f13):
+    p, pre = f13
+    for Sd in (p.Sd, p.skel.centers, 1.3 * p.skel.centers):
+        np.testing.assert_allclose(reconstruct(pre, Sd), reconstruct(pre, Sd, kernel="numpy"), atol=1e-12, rtol=0)

@@ -1,0 +1,81 @@
+"""Fused per-triangle kernels of the variational reconstruction (numba).
+
+The per-pose work of eqs. (3)–(5) — the deformed skeletal frames, ``M_T = Bd B0⁻¹``, the
+fragments and the right-hand side ``ỹ`` — is a dozen small-array numpy passes in
+:mod:`skelbench.reconstruction` (the reference implementation, kept and tested against these).
+Fused into two compiled passes over the triangles they cost a fraction of one 3-RHS solve,
+which is what brings the per-pose time within 3× of the bare solve (benchmarks/variational.py).
+Compiled on first use and cached on disk (``cache=True``).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, fastmath=False)
+def triangle_maps_kernel(Sd, F, B0_inv, rest_ok, min_edge, min_sine, M, ok):
+    """Fill ``M`` (m, 3, 3) with ``Bd B0⁻¹`` and ``ok`` (m,) with frame validity (rest and deformed)."""
+    m = F.shape[0]
+    for t in range(m):
+        i, j, k = F[t, 0], F[t, 1], F[t, 2]
+        ax, ay, az = Sd[i, 0], Sd[i, 1], Sd[i, 2]
+        e1x, e1y, e1z = Sd[j, 0] - ax, Sd[j, 1] - ay, Sd[j, 2] - az
+        e2x, e2y, e2z = Sd[k, 0] - ax, Sd[k, 1] - ay, Sd[k, 2] - az
+        e3x, e3y, e3z = e2x - e1x, e2y - e1y, e2z - e1z
+        l1 = np.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+        l2 = np.sqrt(e2x * e2x + e2y * e2y + e2z * e2z)
+        l3 = np.sqrt(e3x * e3x + e3y * e3y + e3z * e3z)
+        good = rest_ok[t] and l1 > min_edge and l2 > min_edge and l3 > min_edge
+        v0 = v1 = v2 = 0.0
+        if good:
+            e1x, e1y, e1z = e1x / l1, e1y / l1, e1z / l1
+            e2x, e2y, e2z = e2x / l2, e2y / l2, e2z / l2
+            v0 = e1y * e2z - e1z * e2y
+            v1 = e1z * e2x - e1x * e2z
+            v2 = e1x * e2y - e1y * e2x
+            good = v0 * v0 + v1 * v1 + v2 * v2 > min_sine * min_sine
+        ok[t] = good
+        if not good:
+            for a in range(3):
+                for b in range(3):
+                    M[t, a, b] = 1.0 if a == b else 0.0
+            continue
+        # Bd = [v | t1 | t2] (columns); M = Bd @ B0_inv
+        for b in range(3):
+            p0, p1, p2 = B0_inv[t, 0, b], B0_inv[t, 1, b], B0_inv[t, 2, b]
+            M[t, 0, b] = v0 * p0 + e1x * p1 + e2x * p2
+            M[t, 1, b] = v1 * p0 + e1y * p1 + e2y * p2
+            M[t, 2, b] = v2 * p0 + e1z * p1 + e2z * p2
+
+
+@njit(cache=True, fastmath=False)
+def stitch_rhs_kernel(Sd, F, M, D, RF, cot, inv_n, Y):
+    """Accumulate ``ỹ`` of eq. (5) into ``Y`` (n, 3, zeroed) from the fragments of eq. (3)."""
+    m = F.shape[0]
+    XF = np.empty((3, 3))  # one allocation, reused for every triangle
+    for t in range(m):
+        for c in range(3):
+            s = F[t, c]
+            d0, d1, d2 = D[t, c, 0], D[t, c, 1], D[t, c, 2]
+            n0 = M[t, 0, 0] * d0 + M[t, 0, 1] * d1 + M[t, 0, 2] * d2
+            n1 = M[t, 1, 0] * d0 + M[t, 1, 1] * d1 + M[t, 1, 2] * d2
+            n2 = M[t, 2, 0] * d0 + M[t, 2, 1] * d1 + M[t, 2, 2] * d2
+            nn = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+            if nn > 0.0:
+                n0, n1, n2 = n0 / nn, n1 / nn, n2 / nn
+            else:
+                n0, n1, n2 = d0, d1, d2
+            r = RF[t, c, 0]
+            XF[c, 0] = Sd[s, 0] + r * n0
+            XF[c, 1] = Sd[s, 1] + r * n1
+            XF[c, 2] = Sd[s, 2] + r * n2
+        for c in range(3):
+            i = F[t, c]
+            cj = (c + 1) % 3
+            ck = (c + 2) % 3
+            w1 = cot[t, ck]
+            w2 = cot[t, cj]
+            wi = w1 + w2 + inv_n[i]
+            for a in range(3):
+                Y[i, a] += wi * XF[c, a] - w1 * XF[cj, a] - w2 * XF[ck, a]
