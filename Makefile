@@ -17,7 +17,8 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/skelbench
+	$(BIN)/skelbench -m experiment=fig13
+	@echo "The Fig. 13 report is in reports/fig13/report.md"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -1,14 +1,29 @@
-# skelbench's root config.  `skelbench` runs the main job; `skelbench shape=NAME skeleton=NAME ...`
-# overrides it; `skelbench --cfg job` prints the composed config.
+# skelbench's root config.
+#   skelbench                                   one run: the paper's method on the Fig. 13 case
+#   skelbench method=ssd pose=bend45            overrides
+#   skelbench -m method=variational,ssd,dqs     a sweep (rows -> results_dir, report at the end)
+#   skelbench -m experiment=fig13               the Fig. 13 study -> reports/fig13/
+#   skelbench task=skeleton shape=armadillo     only the skeleton, its eps and timings
+#   skelbench --cfg job                         print the composed config
 defaults:
   - shape: ellipsoid_fig13
   - skeleton: default
+  - rig: auto
+  - pose: bend30
+  - method: variational
   - _self_
+  - optional experiment: null   # last: an experiment overrides the root keys (results_dir, report)
 
-# What a run does. `skeleton`: extract the skeletal mesh of the shape and report ε and timings.
-task: skeleton
-# Folder of the on-disk skeleton cache; null: $SKELBENCH_CACHE_DIR, else ~/.cache/skelbench.
+# deform: run the method and record a row | skeleton: extract the skeleton, report eps and timings
+task: deform
+# Rows of every job land in <results_dir>/rows/<key>.json; a re-run skips jobs whose ok row exists.
+results_dir: results/default
+# Folder of the on-disk skeleton cache shared by all jobs; null: $SKELBENCH_CACHE_DIR, else ~/.cache/skelbench.
 cache_dir: null
+# What the end of a sweep writes (skelbench.callbacks.Report): tables, plots and report.md.
+report:
+  out_dir: ${results_dir}/report
+  paper: null          # fig13: put the paper's Fig. 13 values beside ours
 
 hydra:
   job:
@@ -18,3 +33,6 @@ hydra:
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S-%f}
     subdir: ${hydra.job.num}
+  callbacks:
+    report:
+      _target_: skelbench.callbacks.Report

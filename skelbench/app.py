@@ -1,26 +1,43 @@
-"""The ``skelbench`` command: the Hydra entry point (the only module that imports Hydra).
+"""The ``skelbench`` command: the Hydra entry point (with :mod:`skelbench.callbacks`, the only
+modules that import Hydra).
 
-``skelbench`` composes ``conf/config.yaml`` with the command-line overrides and runs the task.
-Every :class:`~skelbench.errors.SkelbenchError` becomes one line on stderr and exit status 2.
+``skelbench`` composes ``conf/config.yaml`` with the command-line overrides and runs one job;
+``skelbench -m method=a,b,c ...`` sweeps.  A job:
+
+1. builds the shape, its skeletal mesh (disk cache shared by all jobs), the stick figure and
+   weights, and the pose;
+2. skips itself when ``<results_dir>/rows/<key>.json`` already holds an ``ok`` row (resume);
+3. runs the method and writes one row (atomically) to ``<results_dir>/rows/`` and as ``row.json``
+   to its own output folder, with the deformed mesh (PLY with |f| per vertex) beside it.
+
+In a sweep a failing job becomes a ``failed`` row and the sweep goes on.  In a single run a
+:class:`~skelbench.errors.SkelbenchError` is one line on stderr and exit status 2.
 """
 from __future__ import annotations
 
 import json
 import logging
-import platform
 import sys
 import time
+import traceback
 from pathlib import Path
 
 import hydra
+import numpy as np
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from . import records
 from .errors import ConfigError, SkelbenchError
 from .mesh import Mesh
-from .metrics import epsilon_stats, self_intersections
+from .method import Method, Setup
+from .metrics import epsilon_stats, self_intersection_pairs, self_intersections
+from .rig import Pose, build_figure
+from .run import deform_and_measure
 from .skeleton import extract_skeleton
+from .skinning import setup_weights
 
 log = logging.getLogger("skelbench")
 
@@ -39,38 +56,62 @@ def _check_targets(node, where: str = "") -> None:
                 _check_targets(node[k], f"{where}.{k}" if where else str(k))
 
 
-def build_shape(cfg: DictConfig) -> Mesh:
-    """Instantiate ``cfg.shape`` (whitelisted ``_target_``) into a validated :class:`Mesh`."""
-    _check_targets(cfg.shape, "shape")
+def _instantiate(node: DictConfig, what: str):
+    _check_targets(node, what)
     try:
-        mesh = instantiate(cfg.shape)
+        return instantiate(node)
     except SkelbenchError:
         raise
     except Exception as e:  # Hydra wraps the target's exception in InstantiationException
         cause = e.__cause__ or e.__context__
         if isinstance(cause, SkelbenchError):
             raise cause from None
-        raise ConfigError(f"could not build shape from config ({e})") from None
+        raise ConfigError(f"could not build {what} from config: {cause or e}") from None
+
+
+def build_shape(cfg: DictConfig) -> Mesh:
+    """Instantiate ``cfg.shape`` (whitelisted ``_target_``) into a validated :class:`Mesh`."""
+    mesh = _instantiate(cfg.shape, "shape")
     if not isinstance(mesh, Mesh):
         raise ConfigError(f"shape target {cfg.shape._target_} returned {type(mesh).__name__}, not a Mesh")
     return mesh
 
 
-def shape_name(cfg: DictConfig) -> str:
+def build_method(cfg: DictConfig) -> Method:
+    """Instantiate ``cfg.method`` into a :class:`~skelbench.method.Method`."""
+    m = _instantiate(cfg.method, "method")
+    if not isinstance(m, Method):
+        raise ConfigError(f"method target {cfg.method._target_} is not a skelbench.method.Method")
+    return m
+
+
+def choice(group: str, default: str = "") -> str:
+    """The config-group choice of this run (e.g. the shape's name), or ``default`` outside Hydra."""
     try:
-        return str(HydraConfig.get().runtime.choices.get("shape", "shape"))
-    except ValueError:  # outside a Hydra run
-        return "shape"
+        return str(HydraConfig.get().runtime.choices.get(group, default))
+    except ValueError:
+        return default
 
 
+def _skeleton(cfg: DictConfig, mesh: Mesh):
+    params = OmegaConf.to_container(cfg.skeleton, resolve=True)
+    cache = cfg.cache_dir if cfg.get("cache_dir") else True
+    return extract_skeleton(mesh, cache=cache, **params)
+
+
+def _spec(cfg: DictConfig) -> dict:
+    """Everything that determines a job's result (the key of its row)."""
+    keys = ("shape", "skeleton", "rig", "pose", "method")
+    return {k: OmegaConf.to_container(cfg[k], resolve=True) for k in keys}
+
+
+# ---------------------------------------------------------------------------- tasks
 def run_skeleton(cfg: DictConfig) -> dict:
     """Extract the skeleton of ``cfg.shape`` and measure ε of the rest mesh against it."""
     t0 = time.perf_counter()
     mesh = build_shape(cfg)
     t_shape = time.perf_counter() - t0
-    params = OmegaConf.to_container(cfg.skeleton, resolve=True)
-    cache = cfg.cache_dir if cfg.get("cache_dir") else True
-    skel = extract_skeleton(mesh, cache=cache, **params)
+    skel = _skeleton(cfg, mesh)
     t1 = time.perf_counter()
     eps = epsilon_stats(mesh.V, skel.centers, skel.radii)
     t_eps = time.perf_counter() - t1
@@ -78,55 +119,138 @@ def run_skeleton(cfg: DictConfig) -> dict:
     n_si = self_intersections(mesh.V, mesh.F)
     t_si = time.perf_counter() - t2
     return {
-        "shape": shape_name(cfg), "vertices": mesh.n_vertices, "triangles": mesh.n_faces,
+        "shape": choice("shape", "shape"), "vertices": mesh.n_vertices, "triangles": mesh.n_faces,
         "bbox_diagonal": mesh.bbox_diagonal, **eps, "self_intersections": n_si,
         "poles_invalid": skel.info.get("n_invalid", 0), "skeleton_from_cache": skel.info.get("from_cache", False),
         "t_shape_s": t_shape, "t_skeleton_s": skel.info.get("t_total_s", 0.0),
         "t_delaunay_s": skel.info.get("t_delaunay_s", 0.0), "t_epsilon_s": t_eps, "t_self_intersections_s": t_si,
-        "skeleton": params, "machine": platform.node(), "python": platform.python_version(),
+        "skeleton": OmegaConf.to_container(cfg.skeleton, resolve=True), **records.provenance(),
     }
 
 
 def _print_skeleton(row: dict) -> None:
     cached = " (from cache; extraction time of the cached run)" if row["skeleton_from_cache"] else ""
-    lines = [
+    print("\n".join([
         f"shape            {row['shape']}: {row['vertices']} vertices, {row['triangles']} triangles",
         f"skeleton         {row['t_skeleton_s']:.3f} s (Delaunay {row['t_delaunay_s']:.3f} s){cached}",
         f"poles invalid    {row['poles_invalid']}",
         f"eps = sum|f|     {row['eps']:.3e}   (signed {row['eps_signed']:.3e}, max {row['eps_max']:.3e}, "
         f"eps/diag {row['eps_rel']:.3e})   [{row['t_epsilon_s']:.3f} s]",
         f"self-intersect.  {row['self_intersections']} face pairs   [{row['t_self_intersections_s']:.3f} s]",
-    ]
-    print("\n".join(lines))
+    ]))
 
 
-TASKS = {"skeleton": (run_skeleton, _print_skeleton)}
+def run_deform(cfg: DictConfig) -> dict:
+    """One deformation job (see the module docstring); returns its row."""
+    spec = _spec(cfg)
+    key = records.job_key(spec)
+    names = {"method": choice("method", "method"), "shape": choice("shape", "shape"),
+             "pose": choice("pose", "pose"), "rig": choice("rig", "rig")}
+    results_dir = Path(cfg.results_dir)
+    done = records.finished(results_dir, key)
+    if done is not None:
+        print(f"{names['method']:>20s} on {names['shape']} / {names['pose']}: done before (key {key}), skipped")
+        _copy_row(done)
+        return done
+    base = {**names, "key": key, "params": json.dumps(spec["method"], sort_keys=True), **records.provenance()}
+    try:
+        mesh = build_shape(cfg)
+        t0 = time.perf_counter()
+        skel = _skeleton(cfg, mesh)
+        t_skel = skel.info.get("t_total_s", time.perf_counter() - t0)
+        rig = build_figure(mesh.V, **OmegaConf.to_container(cfg.rig.figure, resolve=True))
+        W_mesh, W_skel = setup_weights(mesh.V, mesh.F, skel.centers, rig, **OmegaConf.to_container(cfg.rig.weights, resolve=True))
+        pose = Pose.from_spec(rig, OmegaConf.to_container(cfg.pose, resolve=True))
+        method = build_method(cfg)
+        setup = Setup(mesh, skel, rig, W_mesh, W_skel)
+        out = deform_and_measure(setup, method, pose, rest_pairs=self_intersection_pairs(mesh.V, mesh.F))
+    except Exception as e:  # noqa: BLE001 - every failure becomes a recorded row
+        row = records.ordered({**base, "status": "failed", "error": f"{type(e).__name__}: {e}"})
+        log.debug("job failed", exc_info=True)
+        _write_row(results_dir, key, row)
+        _write_traceback(traceback.format_exc())
+        raise
+    row = records.ordered({**base, **out["row"], "status": "ok", "error": "", "vertices": mesh.n_vertices,
+                           "triangles": mesh.n_faces, "bbox_diagonal": mesh.bbox_diagonal, "t_skeleton_s": t_skel})
+    _save_meshes(results_dir, key, mesh, out)
+    _write_row(results_dir, key, row)
+    print(f"{names['method']:>20s} on {names['shape']} / {names['pose']}: eps {row['eps']:.4g}  "
+          f"self-intersections {row['self_intersections']} (new {row['self_intersections_new']})  "
+          f"precompute {row['t_precompute_s']:.3f} s  deform {row['t_deform_s']:.3f} s")
+    return row
+
+
+def _output_dir() -> Path | None:
+    try:
+        return Path(HydraConfig.get().runtime.output_dir)
+    except ValueError:
+        return None
+
+
+def _write_row(results_dir: Path, key: str, row: dict) -> None:
+    records.write_json_atomic(records.row_path(results_dir, key), row)
+    _copy_row(row)
+
+
+def _copy_row(row: dict) -> None:
+    out = _output_dir()
+    if out is not None:
+        records.write_json_atomic(out / "row.json", row)
+
+
+def _write_traceback(text: str) -> None:
+    out = _output_dir()
+    if out is not None:
+        (out / "traceback.txt").write_text(text)
+
+
+def _save_meshes(results_dir: Path, key: str, mesh: Mesh, out: dict) -> None:
+    """The deformed mesh as PLY with |f| per vertex, and the arrays the report draws."""
+    import igl
+
+    d = results_dir / "meshes"
+    d.mkdir(parents=True, exist_ok=True)
+    absf = np.abs(out["f"])[:, None]
+    igl.writePLY(str(d / f"{key}.ply"), np.ascontiguousarray(out["V"]), np.ascontiguousarray(mesh.F),
+                 VD=np.ascontiguousarray(absf), VDheader=["abs_f"])
+    np.savez_compressed(d / f"{key}.npz", V=out["V"], Sd=out["Sd"], f=out["f"], F=mesh.F, V0=mesh.V,
+                        S0=out["S0"])
+    hist = out["info"].get("evolution")
+    if hist:
+        records.write_json_atomic(results_dir / "history" / f"{key}.json", hist)
+
+
+TASKS = {"skeleton": run_skeleton, "deform": run_deform}
 
 
 def _run(cfg: DictConfig) -> dict:
     if cfg.task not in TASKS:
         raise ConfigError(f"unknown task {cfg.task!r}; use one of {', '.join(TASKS)}")
-    fn, show = TASKS[cfg.task]
-    row = fn(cfg)
-    show(row)
-    try:
-        out = Path(HydraConfig.get().runtime.output_dir)
-        tmp = out / "row.json.tmp"
-        tmp.write_text(json.dumps(row, indent=1, default=str))
-        tmp.replace(out / "row.json")
-    except ValueError:
-        pass
+    row = TASKS[cfg.task](cfg)
+    if cfg.task == "skeleton":  # the deform task prints its line and writes its row itself
+        _print_skeleton(row)
+        _copy_row(row)
     return row
+
+
+def _multirun() -> bool:
+    try:
+        return HydraConfig.get().mode == RunMode.MULTIRUN
+    except ValueError:
+        return False
 
 
 @hydra.main(version_base="1.3", config_path=CONF_DIR, config_name="config")
 def _hydra_main(cfg: DictConfig) -> None:
     try:
         _run(cfg)
-    except SkelbenchError as e:
-        log.debug("run failed", exc_info=True)
-        print(f"skelbench: error: {e}", file=sys.stderr)
-        sys.exit(2)
+    except Exception as e:  # noqa: BLE001
+        msg = str(e) if isinstance(e, SkelbenchError) else f"{type(e).__name__}: {e}"
+        if _multirun():  # the failed row is written; the sweep goes on
+            print(f"skelbench: job failed: {msg}", file=sys.stderr)
+            return
+        print(f"skelbench: error: {msg}", file=sys.stderr)
+        sys.exit(2 if isinstance(e, SkelbenchError) else 1)
 
 
 def main() -> None:

@@ -71,16 +71,9 @@ class Prepared:
 def prepare(case: Case, skel=None, **skeleton_params) -> Prepared:
     """Extract (or take) the skeleton, evaluate the weights, run FK and the SSD of the skeletal mesh."""
     from .skeleton import extract_skeleton
-    from .skinning import heat_weights, lbs, point_weights
+    from .skinning import lbs, setup_weights
 
     skel = skel if skel is not None else extract_skeleton(case.mesh, **skeleton_params)
-    kind = case.weights.get("kind", "distance")
-    params = {k: v for k, v in case.weights.items() if k != "kind"}
-    if kind == "heat":  # diffusion on the surface; the skeletal vertices share the mesh's indices
-        W_mesh = heat_weights(case.mesh.V, case.mesh.F, case.rig, **params)
-        W_skel = W_mesh
-    else:
-        W_mesh = point_weights(case.mesh.V, case.rig, kind, **params)
-        W_skel = point_weights(skel.centers, case.rig, kind, **params)
+    W_mesh, W_skel = setup_weights(case.mesh.V, case.mesh.F, skel.centers, case.rig, **case.weights)
     R, t = forward_kinematics(case.rig, case.pose)
     return Prepared(case, skel, W_skel, W_mesh, R, t, lbs(skel.centers, W_skel, R, t))

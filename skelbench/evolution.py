@@ -118,8 +118,8 @@ def evolve(
         return row
 
     history = [measure(0, 0.0)]
-    show = (max_iter >= 20) if progress is None else progress
-    bar = tqdm(range(1, max_iter + 1), desc="evolution", disable=not show, leave=False)
+    # progress None: a bar on an interactive terminal only (tqdm's disable=None)
+    bar = tqdm(range(1, max_iter + 1), desc="evolution", disable=None if progress is None else not progress, leave=False)
     for it in bar:
         t0 = time.perf_counter()
         p = pick(X, Sd, R)

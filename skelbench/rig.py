@@ -375,3 +375,18 @@ def point_segment_distance(P: np.ndarray, A: np.ndarray, B: np.ndarray) -> tuple
     s = np.clip(np.einsum("nkd,kd->nk", AP, AB) / L2, 0.0, 1.0)
     D = np.linalg.norm(AP - s[..., None] * AB[None], axis=2)
     return D, s
+
+
+def build_figure(V: np.ndarray, kind: str = "two_bone", **params) -> Rig:
+    """A stick figure for the mesh vertices ``V`` from a config: ``two_bone`` (the automatic figure
+    along the principal axis; params ``joint_at``, ``margin``), ``file`` (``path`` to .tgf/.yaml)
+    or ``registry`` (``name`` of a registry .tgf entry)."""
+    if kind == "two_bone":
+        return two_bone_rig(V, **params)
+    if kind == "file":
+        return load_rig(params["path"])
+    if kind == "registry":
+        from .data import fetch
+
+        return load_rig(fetch(params["name"]))
+    raise RigError(f"unknown stick-figure kind {kind!r}; use two_bone, file or registry")

@@ -262,7 +262,7 @@ def inner_poles(
     X = mesh.V
     n = len(X)
     show = (n >= PROGRESS_MIN_VERTICES) if progress is None else progress
-    bar = tqdm(total=3, desc="skeleton", disable=not show, leave=False)
+    bar = tqdm(total=3, desc="skeleton", disable=None if (show and progress is None) else not show, leave=False)
     Nrm = vertex_normals(X, mesh.F, weighting=normals)
     t0 = time.perf_counter()
     bar.set_postfix_str("Delaunay")

@@ -171,6 +171,18 @@ def lbs_jacobians(W, R) -> np.ndarray:
     return (np.asarray(W, float) @ R.reshape(len(R), 9)).reshape(-1, 3, 3)
 
 
+def setup_weights(V, F, S, rig: Rig, kind: str = "logistic", **params) -> tuple[np.ndarray, np.ndarray]:
+    """Weights at the mesh vertices V and at the skeletal vertices S, ``(W_mesh, W_skel)``.
+
+    Point weights are evaluated at each set (SPEC §9: the skeletal SSD takes its weights at
+    ``s_i``); ``heat`` diffuses on the surface and is shared by S (same indices, SPEC §2 [inf]).
+    """
+    if kind == "heat":
+        W = heat_weights(V, F, rig, **params)
+        return W, W
+    return point_weights(V, rig, kind, **params), point_weights(S, rig, kind, **params)
+
+
 WEIGHTS = {"rigid": rigid_weights, "distance": distance_weights, "logistic": logistic_weights}
 
 

@@ -16,6 +16,8 @@ EXE = Path(sys.executable).parent / "skelbench"
 
 
 def run(*args, cwd=None):
+    if not any(a.startswith("results_dir=") for a in args) and not any(a == "-m" for a in args):
+        args = (*args, f"results_dir={Path(os.environ.get('TMPDIR', '/tmp')) / 'skelbench-test-results'}")
     return subprocess.run([str(EXE), *args], capture_output=True, text=True, cwd=cwd, env=os.environ.copy(), timeout=300)
 
 
@@ -23,9 +25,9 @@ def test_console_script_is_installed():
     assert EXE.exists(), "pip install -e . creates the skelbench console script"
 
 
-def test_main_job_runs_and_leaves_its_row(tmp_path):
+def test_skeleton_task_runs_and_leaves_its_row(tmp_path):
     out = tmp_path / "run"
-    r = run("shape=ellipsoid_fig12", f"hydra.run.dir={out}")
+    r = run("task=skeleton", "shape=ellipsoid_fig12", f"hydra.run.dir={out}")
     assert r.returncode == 0, r.stderr
     assert "eps = sum|f|" in r.stdout and "2452 vertices, 4900 triangles" in r.stdout
     row = json.loads((out / "row.json").read_text())
@@ -65,6 +67,32 @@ def test_foreign_targets_are_refused(tmp_path):
 
 def test_unknown_skeleton_parameter_value_is_one_line(tmp_path):
     one_line_error(run("shape=ellipsoid_fig12", "skeleton.pole=nearest", f"hydra.run.dir={tmp_path}"), "pole variant")
+
+
+def test_deform_run_writes_its_row_and_mesh(tmp_path):
+    out, res = tmp_path / "run", tmp_path / "res"
+    r = run("shape=ellipsoid", "shape.n_lon=40", "shape.n_lat=21", "method=ssd", f"results_dir={res}",
+            f"hydra.run.dir={out}")
+    assert r.returncode == 0, r.stderr
+    row = json.loads((out / "row.json").read_text())
+    for k in ("method", "shape", "pose", "status", "eps", "eps_signed", "eps_mean", "eps_rel", "self_intersections",
+              "self_intersections_new", "t_skeleton_s", "t_precompute_s", "t_deform_s", "git_commit", "machine",
+              "versions", "thickness_mean", "volume_change", "detail_error"):
+        assert k in row, k
+    assert (row["method"], row["shape"], row["pose"], row["status"]) == ("ssd", "ellipsoid", "bend30", "ok")
+    assert (res / "rows" / f"{row['key']}.json").exists() and (res / "meshes" / f"{row['key']}.ply").exists()
+
+
+def test_any_mesh_file_runs_with_the_automatic_rig(tmp_path):
+    from skelbench import save_mesh
+    from skelbench.shapes import capsule
+
+    p = save_mesh(capsule(squash=0.5), tmp_path / "c.obj")
+    r = run("shape=file", f"shape.path={p}", "method=variational", "pose=identity", f"results_dir={tmp_path / 'r'}",
+            f"hydra.run.dir={tmp_path / 'o'}")
+    assert r.returncode == 0, r.stderr
+    row = json.loads((tmp_path / "o" / "row.json").read_text())
+    assert row["status"] == "ok" and row["eps"] < 1e-6 * row["bbox_diagonal"] * row["vertices"]
 
 
 def compose(overrides):

@@ -1,0 +1,17 @@
+# @package _global_
+# The paper's Fig. 13: every method on the 19,600-triangle ellipsoid bent 30 degrees.
+#   skelbench -m experiment=fig13       -> reports/fig13/
+defaults:
+  - override /shape: ellipsoid_fig13
+  - override /rig: auto
+  - override /pose: bend30
+
+results_dir: results/fig13
+report:
+  out_dir: reports/fig13
+  paper: fig13          # put the paper's Fig. 13 values beside ours
+
+hydra:
+  sweeper:
+    params:
+      method: variational,variational_evolved,ssd,homotopy,blending,dqs,envelope

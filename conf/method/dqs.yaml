@@ -1,0 +1,2 @@
+# Dual quaternion skinning of the mesh (Kavan et al. 2007); weights at the mesh vertices.
+_target_: methods.dqs.DQS

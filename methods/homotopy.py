@@ -1,0 +1,61 @@
+"""The homotopy method of Yoshizawa, Belyaev, Seidel (Shape Modeling 2003) — "YBS03-like".
+
+**Reconstructed, not reproduced**: the YBS03 text could not be found (SPEC §3); the 2007 paper
+says only that YBS03 rebuilt the surface from the deformed skeleton by eq. (2) and removed
+self-intersections with a mesh evolution that has no skeletal anchors and no ``L⁻¹``
+preconditioning.  What is inferred here [inf]:
+
+1. per-vertex normal transport ``n^d_i`` as in :mod:`methods.envelope` (eq. 2's direction);
+2. a homotopy ("inflation") from the deformed skeleton: for ``t_k = k/K``, blend
+   ``x ← (1 − β) x + β (s^d + t_k R n^d)``, then ``steps`` explicit steps
+   ``x ← x + τ F_t(x) + μ U(x)`` with ``F_t`` the −f∇f of eq. (10) for the balls of radii
+   ``t_k R`` and ``U`` the umbrella operator (explicit fairing, no anchors, no ``L⁻¹``);
+3. it ends at ``t = 1``.
+
+The explicit fairing shrinks the surface off the envelope, which is why this baseline scores
+close to SSD in Fig. 13 (19.6 vs 20.2) although eq. (2) alone is accurate (SPEC §3).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from skelbench.evolution import antigradient, paper_argmin
+from skelbench.mesh import vertex_adjacency
+from skelbench.method import Method, Setup
+from skelbench.rig import Pose
+
+from .envelope import envelope_state, transported_normals
+
+
+class Homotopy(Method):
+    name = "homotopy"
+    #: even at rest the inflation ends off the envelope and the fairing shrinks the surface:
+    #: measured max |Δx| = 0.25% of the bbox diagonal on the 1,600-triangle contract ellipsoid
+    #: (0.16% on Fig. 13's), the defect the 2007 paper attributes to YBS03; bound with margin 2x
+    rest_tolerance = 0.005
+
+    def __init__(self, levels: int = 10, steps: int = 2, blend: float = 0.5, tau: float = 0.5, fairing: float = 0.1):
+        if levels < 1 or steps < 0 or not (0 < blend <= 1) or tau < 0 or not (0 <= fairing < 1):
+            raise ValueError("homotopy needs levels >= 1, steps >= 0, 0 < blend <= 1, tau >= 0, 0 <= fairing < 1")
+        self.levels, self.steps, self.blend, self.tau, self.fairing = int(levels), int(steps), float(blend), float(tau), float(fairing)
+
+    def precompute(self, setup: Setup):
+        setup.skeleton_lbs  # noqa: B018
+        st = envelope_state(setup)
+        A = vertex_adjacency(setup.mesh.F, setup.mesh.n_vertices)
+        deg = np.asarray(A.sum(axis=1)).ravel()
+        st["umbrella"] = A.multiply(1.0 / deg[:, None]).tocsr()
+        return st
+
+    def deform(self, state, pose: Pose) -> np.ndarray:
+        Sd = state["setup"].deformed_skeleton(pose)
+        nd = transported_normals(state, Sd)
+        R, W = state["R"], state["umbrella"]
+        X = Sd.copy()
+        for k in range(1, self.levels + 1):  # K levels (about ten), each vectorised over vertices
+            r = (k / self.levels) * R
+            X = (1.0 - self.blend) * X + self.blend * (Sd + r[:, None] * nd)
+            for _ in range(self.steps):
+                F = antigradient(X, Sd, r, paper_argmin(X, Sd, r))
+                X = X + self.tau * F + self.fairing * (W @ X - X)
+        return X

@@ -1,0 +1,153 @@
+"""Result rows: the schema, the job key, atomic writes, resume and collection into one table.
+
+Every run writes one tidy row (a flat dict, JSON-serialisable) to ``<results_dir>/rows/<key>.json``
+— written atomically (temp file + ``os.replace``), so a killed sweep never leaves half a row —
+and a copy as ``row.json`` in its Hydra output folder.  The key is a hash of everything that
+determines the result (shape, skeleton, rig, weights, pose, method and its parameters), so a
+re-run of the same sweep finds the jobs whose ``ok`` row exists and skips them (resume).
+:func:`collect` merges the rows into one pandas table (``results.parquet`` + ``results.csv``).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import subprocess
+import tempfile
+import time
+from functools import lru_cache
+from pathlib import Path
+
+#: the columns every row has (in this order first); methods may add more
+COLUMNS = (
+    "method", "shape", "pose", "rig", "status", "error",
+    "vertices", "triangles", "bbox_diagonal",
+    "eps", "eps_signed", "eps_mean", "eps_max", "eps_rel",
+    "self_intersections", "self_intersections_new", "self_intersections_rest",
+    "thickness_mean", "thickness_max", "volume_change", "detail_error",
+    "evolution_iterations", "eps_before_evolution",
+    "t_skeleton_s", "t_precompute_s", "t_deform_s", "t_evolution_iter_s", "t_metrics_s",
+    "params", "key", "git_commit", "machine", "versions", "timestamp",
+)
+
+
+def job_key(spec: dict) -> str:
+    """Stable 16-hex-digit key of a job's full specification (a JSON-able dict)."""
+    blob = json.dumps(spec, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def write_json_atomic(path: Path, obj) -> Path:
+    """Write ``obj`` as JSON to ``path`` atomically (temp file in the same folder + rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f, indent=1, default=_jsonable, allow_nan=True)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _jsonable(o):
+    try:
+        import numpy as np
+
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+    except ImportError:  # pragma: no cover
+        pass
+    return str(o)
+
+
+def row_path(results_dir: str | Path, key: str) -> Path:
+    return Path(results_dir) / "rows" / f"{key}.json"
+
+
+def read_row(path: Path) -> dict | None:
+    """A row file, or None when it is missing or unreadable (a half-written file cannot exist)."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def finished(results_dir: str | Path, key: str) -> dict | None:
+    """The job's ``ok`` row if it exists (resume), else None."""
+    row = read_row(row_path(results_dir, key))
+    return row if row and row.get("status") == "ok" else None
+
+
+@lru_cache(maxsize=1)
+def git_commit() -> str:
+    """The commit of the skelbench checkout (``+dirty`` when it has uncommitted changes)."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        if sha.returncode != 0:
+            return "unknown"
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return sha.stdout.strip() + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+@lru_cache(maxsize=1)
+def versions() -> dict:
+    """Versions of Python and the libraries that determine the numbers."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for pkg in ("skelbench", "numpy", "scipy", "libigl", "cholespy", "numba", "hydra-core", "open3d-cpu", "open3d"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            continue
+    return out
+
+
+def provenance() -> dict:
+    """Commit, machine, versions and a UTC timestamp for a row."""
+    return {"git_commit": git_commit(), "machine": f"{platform.node()} ({platform.machine()}, {os.cpu_count()} cores)",
+            "versions": json.dumps(versions(), sort_keys=True),
+            "timestamp": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def ordered(row: dict) -> dict:
+    """The row with the schema's columns first (missing ones as None), then any extras."""
+    out = {c: row.get(c) for c in COLUMNS}
+    out.update({k: v for k, v in row.items() if k not in out})
+    return out
+
+
+def collect(results_dir: str | Path):
+    """All rows of ``results_dir`` as a pandas DataFrame (one row per job, the latest write wins)."""
+    import pandas as pd
+
+    rows = [r for p in sorted((Path(results_dir) / "rows").glob("*.json")) if (r := read_row(p)) is not None]
+    if not rows:
+        return pd.DataFrame(columns=list(COLUMNS))
+    return pd.DataFrame([ordered(r) for r in rows])
+
+
+def save_table(df, out_dir: str | Path) -> tuple[Path, Path]:
+    """``results.parquet`` and ``results.csv`` in ``out_dir`` (atomically)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, write in (("results.parquet", lambda p: df.to_parquet(p, index=False)),
+                        ("results.csv", lambda p: df.to_csv(p, index=False))):
+        tmp = out / f".{name}.tmp"
+        write(tmp)
+        os.replace(tmp, out / name)
+        paths.append(out / name)
+    return paths[0], paths[1]

@@ -1,0 +1,89 @@
+"""Every config-group entry composes and instantiates (shape entries: tests/test_app.py)."""
+from __future__ import annotations
+
+import importlib
+
+import pytest
+
+from conftest import ROOT, have_data
+from skelbench.rig import Pose, build_figure
+from skelbench.shapes import ellipsoid
+
+
+def compose(overrides, hydra=False):
+    from hydra import compose as hcompose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return hcompose(config_name="config", overrides=overrides, return_hydra_config=hydra)
+
+
+def entries(group):
+    return sorted(p.stem for p in (ROOT / "conf" / group).glob("*.yaml"))
+
+
+def to_dict(node):
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(node, resolve=True)
+
+
+@pytest.mark.parametrize("rig", entries("rig"))
+def test_every_rig_builds_a_figure_and_weights(rig):
+    from skelbench import extract_skeleton
+    from skelbench.skinning import setup_weights
+
+    cfg = compose([f"rig={rig}"] + ([f"rig.figure.path={ROOT}/tests/data/chain.yaml"] if rig == "file" else []))
+    fig = to_dict(cfg.rig.figure)
+    if fig["kind"] == "registry":
+        if not have_data():
+            pytest.skip("registry rigs need the data folder")
+        from skelbench import data
+
+        mesh = data.load(fig["name"].replace("_tgf", ""))
+    else:
+        mesh = ellipsoid(30, 16)
+    r = build_figure(mesh.V, **fig)
+    skel = extract_skeleton(mesh)
+    W_mesh, W_skel = setup_weights(mesh.V, mesh.F, skel.centers, r, **to_dict(cfg.rig.weights))
+    assert W_mesh.shape == (mesh.n_vertices, r.n_bones) and W_skel.shape == W_mesh.shape
+
+
+@pytest.mark.parametrize("pose", entries("pose"))
+def test_every_pose_is_valid_for_the_automatic_rig(pose):
+    from skelbench.rig import two_bone_rig
+
+    p = Pose.from_spec(two_bone_rig(ellipsoid(20, 11).V), to_dict(compose([f"pose={pose}"]).pose))
+    assert p.rotations.shape == (2, 3, 3)
+
+
+@pytest.mark.parametrize("method", entries("method"))
+def test_every_method_instantiates(method):
+    from skelbench.app import build_method
+    from skelbench.method import Method
+
+    assert isinstance(build_method(compose([f"method={method}"])), Method)
+
+
+@pytest.mark.parametrize("experiment", entries("experiment"))
+def test_every_experiment_composes_with_a_method_sweep(experiment):
+    cfg = compose([f"experiment={experiment}"], hydra=True)
+    methods = str(cfg.hydra.sweeper.params.method).split(",")
+    assert set(methods) <= set(entries("method")) and len(methods) >= 5
+    assert cfg.results_dir == f"results/{experiment}"
+
+
+@pytest.mark.parametrize("launcher", entries("hydra/launcher"))
+def test_every_launcher_composes_and_its_plugin_imports(launcher):
+    cfg = compose([f"hydra/launcher={launcher}"], hydra=True)
+    module, _, cls = cfg.hydra.launcher._target_.rpartition(".")
+    assert hasattr(importlib.import_module(module), cls)
+
+
+def test_every_skeleton_entry_composes():
+    import inspect
+
+    from skelbench import extract_skeleton
+
+    for s in entries("skeleton"):
+        assert set(to_dict(compose([f"skeleton={s}"]).skeleton)) <= set(inspect.signature(extract_skeleton).parameters)
