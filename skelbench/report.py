@@ -26,8 +26,8 @@ log = logging.getLogger(__name__)
 #: the paper's Fig. 13 (19.6K-triangle ellipsoid): time in seconds and ε = Σ f at the vertices
 PAPER_FIG13 = {
     "ssd": {"paper_time_s": 2.3, "paper_eps": 20.2, "label": "(c) SSD"},
-    "homotopy": {"paper_time_s": 2.7, "paper_eps": 19.6, "label": "(d) homotopy [YBS03]"},
-    "blending": {"paper_time_s": 14.8, "paper_eps": 11.8, "label": "(e) weighted blending [Blo02]"},
+    "homotopy": {"paper_time_s": 2.7, "paper_eps": 19.6, "label": "(d) homotopy [YBS03], reconstructed"},
+    "blending": {"paper_time_s": 14.8, "paper_eps": 11.8, "label": "(e) weighted blending [Blo02], reconstructed"},
     "variational": {"paper_time_s": 2.9, "paper_eps": 3.8, "label": "(f) variational (this paper)"},
     "variational_evolved": {"paper_time_s": None, "paper_eps": 0.2, "label": "(f) + evolution (9)"},
 }
