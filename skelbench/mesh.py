@@ -33,7 +33,8 @@ log = logging.getLogger(__name__)
 FORMATS = (".obj", ".off", ".ply", ".stl")
 
 
-def _frozen(a: np.ndarray, dtype) -> np.ndarray:
+def readonly(a, dtype) -> np.ndarray:
+    """A C-contiguous read-only copy of ``a`` with ``dtype`` (how every frozen type stores arrays)."""
     out = np.array(a, dtype=dtype, order="C", copy=True)
     out.setflags(write=False)
     return out
@@ -71,8 +72,8 @@ class Mesh:
         if F.size and not np.issubdtype(F.dtype, np.integer):
             if not np.all(np.mod(F, 1) == 0):
                 raise MeshError("face indices must be integers", problem="index_dtype")
-        object.__setattr__(self, "V", _frozen(V, np.float64))
-        object.__setattr__(self, "F", _frozen(F, np.int64))
+        object.__setattr__(self, "V", readonly(V, np.float64))
+        object.__setattr__(self, "F", readonly(F, np.int64))
 
     # ------------------------------------------------------------------ sizes
     @property

@@ -14,10 +14,11 @@ import json
 import os
 import platform
 import subprocess
-import tempfile
 import time
 from functools import lru_cache
 from pathlib import Path
+
+from .atomic import write_bytes_atomic, write_text_atomic
 
 #: the columns every row has (in this order first); methods may add more
 COLUMNS = (
@@ -39,20 +40,8 @@ def job_key(spec: dict) -> str:
 
 
 def write_json_atomic(path: Path, obj) -> Path:
-    """Write ``obj`` as JSON to ``path`` atomically (temp file in the same folder + rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=1, default=_jsonable, allow_nan=True)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """Write ``obj`` as JSON to ``path`` atomically (see :mod:`skelbench.atomic`)."""
+    return write_text_atomic(path, json.dumps(obj, indent=1, default=_jsonable, allow_nan=True))
 
 
 def _jsonable(o):
@@ -143,11 +132,9 @@ def save_table(df, out_dir: str | Path) -> tuple[Path, Path]:
     """``results.parquet`` and ``results.csv`` in ``out_dir`` (atomically)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, write in (("results.parquet", lambda p: df.to_parquet(p, index=False)),
-                        ("results.csv", lambda p: df.to_csv(p, index=False))):
-        tmp = out / f".{name}.tmp"
-        write(tmp)
-        os.replace(tmp, out / name)
-        paths.append(out / name)
-    return paths[0], paths[1]
+    import io
+
+    buf = io.BytesIO()
+    df.to_parquet(buf, index=False)
+    return (write_bytes_atomic(out / "results.parquet", buf.getvalue()),
+            write_text_atomic(out / "results.csv", df.to_csv(index=False)))

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from . import records
+from .atomic import write_text_atomic
 
 log = logging.getLogger(__name__)
 
@@ -276,11 +277,7 @@ def build_report(results_dir: str | os.PathLike, out_dir: str | os.PathLike | No
         prov = df.iloc[0]
         lines += ["## Provenance", "", f"- commit `{prov['git_commit']}`", f"- machine {prov['machine']}",
                   f"- versions `{prov['versions']}`", ""]
-    path = out / "report.md"
-    tmp = out / ".report.md.tmp"
-    tmp.write_text("\n".join(lines))
-    os.replace(tmp, path)
-    return path
+    return write_text_atomic(out / "report.md", "\n".join(lines))
 
 
 def main(argv=None) -> None:

@@ -27,18 +27,13 @@ from pathlib import Path
 import numpy as np
 
 from .errors import SkelbenchError
+from .mesh import readonly
 
 log = logging.getLogger(__name__)
 
 
 class RigError(SkelbenchError):
     """A stick figure or pose that cannot be used."""
-
-
-def _ro(a, dtype):
-    a = np.array(a, dtype=dtype, order="C", copy=True)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,9 +54,9 @@ class Rig:
     names: tuple = field(default=())
 
     def __post_init__(self):
-        J = _ro(self.joints, np.float64)
-        E = _ro(self.bones, np.int64)
-        P = _ro(self.parents, np.int64)
+        J = readonly(self.joints, np.float64)
+        E = readonly(self.bones, np.int64)
+        P = readonly(self.parents, np.int64)
         names = tuple(self.names) if self.names else tuple(f"bone{b}" for b in range(len(E)))
         if J.ndim != 2 or J.shape[1] != 3 or len(J) < 2 or not np.isfinite(J).all():
             raise RigError(f"joints must be a finite (J >= 2, 3) array, got shape {J.shape}")
@@ -290,8 +285,8 @@ class Pose:
         t = np.asarray(self.translation, float).reshape(-1)
         if t.shape != (3,) or not np.isfinite(t).all():
             raise RigError("pose translation must be a finite 3-vector")
-        object.__setattr__(self, "rotations", _ro(R, np.float64))
-        object.__setattr__(self, "translation", _ro(t, np.float64))
+        object.__setattr__(self, "rotations", readonly(R, np.float64))
+        object.__setattr__(self, "translation", readonly(t, np.float64))
 
     @staticmethod
     def identity(rig: Rig) -> "Pose":

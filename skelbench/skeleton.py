@@ -38,7 +38,6 @@ import io
 import json
 import logging
 import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,8 +46,9 @@ import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 from tqdm.auto import tqdm
 
+from .atomic import write_bytes_atomic
 from .errors import SkeletonError, SkelbenchError
-from .mesh import Mesh, vertex_adjacency, vertex_normals
+from .mesh import Mesh, readonly, vertex_adjacency, vertex_normals
 from .segments import group_argmax
 
 log = logging.getLogger(__name__)
@@ -94,9 +94,7 @@ class SkeletalMesh:
     def __post_init__(self):
         for name, dtype in (("centers", np.float64), ("radii", np.float64), ("faces", np.int64),
                             ("normals", np.float64), ("valid", bool)):
-            a = np.array(getattr(self, name), dtype=dtype, order="C", copy=True)
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
+            object.__setattr__(self, name, readonly(getattr(self, name), dtype))
         n = len(self.centers)
         if self.centers.shape != (n, 3) or self.radii.shape != (n,) or self.normals.shape != (n, 3) \
                 or self.valid.shape != (n,) or self.faces.ndim != 2 or self.faces.shape[1] != 3:
@@ -386,20 +384,10 @@ def _cache_read(path: Path):
 
 
 def _cache_write(path: Path, arrays: dict, info: dict) -> None:
-    """Write atomically: a temp file in the same folder, then ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
+    """Write atomically (:mod:`skelbench.atomic`), with a checksum of the arrays."""
     buf = io.BytesIO()
     np.savez(buf, digest=np.array(_arrays_digest(arrays)), info=np.array(json.dumps(info)), **arrays)
-    fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_bytes_atomic(path, buf.getvalue())
 
 
 # ---------------------------------------------------------------------------- public entry

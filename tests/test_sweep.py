@@ -72,3 +72,13 @@ def test_joblib_launcher_runs_the_sweep(tmp_path):
     r, res = sweep(tmp_path, "method=ssd,dqs", "hydra/launcher=local", "hydra.launcher.n_jobs=2")
     assert r.returncode == 0, r.stderr
     assert sorted(v["method"] for v in rows(res).values()) == ["dqs", "ssd"]
+
+
+def test_runs_started_together_never_share_an_output_folder(tmp_path):
+    cmd = [str(SKB), *SMALL, "method=ssd", f"results_dir={tmp_path / 'res'}"]
+    procs = [subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=os.environ.copy())
+             for _ in range(3)]
+    for p in procs:
+        assert p.wait(timeout=300) == 0, p.stderr.read()
+    rows_json = list((tmp_path / "outputs").rglob("row.json"))
+    assert len(rows_json) == 3 and len({p.parent for p in rows_json}) == 3
