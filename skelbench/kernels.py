@@ -79,3 +79,56 @@ def stitch_rhs_kernel(Sd, F, M, D, RF, cot, inv_n, Y):
             wi = w1 + w2 + inv_n[i]
             for a in range(3):
                 Y[i, a] += wi * XF[c, a] - w1 * XF[cj, a] - w2 * XF[ck, a]
+
+
+# ---------------------------------------------------------------------------- inner poles (SPEC §1.1)
+@njit(cache=True)
+def circumcenters_kernel(P, tets, centers, quality, radius):
+    """Per tetrahedron: circumcentre (T, 3), shape quality |det|/l³ (T,), circumradius (T,).
+
+    Flat tetrahedra (det = 0) get quality 0 and a NaN centre (as :func:`skelbench.skeleton.circumcenters`).
+    """
+    for t in range(tets.shape[0]):
+        a = tets[t, 0]
+        ux, uy, uz = P[tets[t, 1], 0] - P[a, 0], P[tets[t, 1], 1] - P[a, 1], P[tets[t, 1], 2] - P[a, 2]
+        vx, vy, vz = P[tets[t, 2], 0] - P[a, 0], P[tets[t, 2], 1] - P[a, 1], P[tets[t, 2], 2] - P[a, 2]
+        wx, wy, wz = P[tets[t, 3], 0] - P[a, 0], P[tets[t, 3], 1] - P[a, 1], P[tets[t, 3], 2] - P[a, 2]
+        vxw0, vxw1, vxw2 = vy * wz - vz * wy, vz * wx - vx * wz, vx * wy - vy * wx
+        wxu0, wxu1, wxu2 = wy * uz - wz * uy, wz * ux - wx * uz, wx * uy - wy * ux
+        uxv0, uxv1, uxv2 = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        det = ux * vxw0 + uy * vxw1 + uz * vxw2
+        uu, vv, ww = ux * ux + uy * uy + uz * uz, vx * vx + vy * vy + vz * vz, wx * wx + wy * wy + wz * wz
+        lmax2 = max(uu, max(vv, ww))
+        quality[t] = abs(det) / (lmax2 * np.sqrt(lmax2)) if lmax2 > 0 else 0.0
+        if det == 0.0:
+            centers[t, 0] = centers[t, 1] = centers[t, 2] = np.nan
+            radius[t] = np.nan
+            continue
+        s = 0.5 / det
+        ox = (uu * vxw0 + vv * wxu0 + ww * uxv0) * s
+        oy = (uu * vxw1 + vv * wxu1 + ww * uxv1) * s
+        oz = (uu * vxw2 + vv * wxu2 + ww * uxv2) * s
+        centers[t, 0], centers[t, 1], centers[t, 2] = P[a, 0] + ox, P[a, 1] + oy, P[a, 2] + oz
+        radius[t] = np.sqrt(ox * ox + oy * oy + oz * oz)
+
+
+@njit(cache=True)
+def best_pole_kernel(X, N, tets, centers, radius, tet_ok, deepest, best_key, best_tet):
+    """Per vertex, the incident tetrahedron of largest key whose centre is in the inner half-space.
+
+    key = circumradius (farthest pole) or −(c − x)·n (``deepest``); only tets with ``tet_ok``;
+    ties keep the lowest tet index (as the numpy reference).  ``best_key`` starts at −inf,
+    ``best_tet`` at −1.
+    """
+    for t in range(tets.shape[0]):
+        if not tet_ok[t]:
+            continue
+        for k in range(4):
+            i = tets[t, k]
+            depth = ((centers[t, 0] - X[i, 0]) * N[i, 0] + (centers[t, 1] - X[i, 1]) * N[i, 1]
+                     + (centers[t, 2] - X[i, 2]) * N[i, 2])
+            if depth < 0.0:
+                key = -depth if deepest else radius[t]
+                if key > best_key[i]:
+                    best_key[i] = key
+                    best_tet[i] = t

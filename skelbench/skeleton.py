@@ -25,8 +25,13 @@ paper_flow.yaml`` turns it on.
 
 Checks 2's empty-ball and inside tests are expensive (a kd-tree query and a winding number per
 tetrahedron), so for ``"farthest"`` and ``"deepest"`` they are evaluated lazily: only on the
-currently chosen candidate of each vertex, walking down its sorted candidate list when it fails.
-That selects exactly what filtering every candidate first would select.
+currently chosen candidate of each vertex, walking down its candidate list when it fails.
+That selects exactly what filtering every candidate first would select.  The empty-ball test
+runs on the tetrahedra of shape quality below ``empty_ball_quality`` (1e-3): only their
+circumcentres can be numerically wrong; a well-shaped Delaunay tetrahedron's circumsphere is
+empty by construction [inf; measured: the same poles as testing all, tests/test_skeleton.py].
+The circumcentres and the per-vertex choice run as compiled passes (:mod:`skelbench.kernels`;
+``kernel="numpy"`` is the reference), which keeps extraction within 1.3× of the bare Delaunay.
 
 Vertices with no candidate keep ``s_i = x_i`` (``R_i = 0``, ``N_i`` = the mesh normal) and are
 flagged in ``SkeletalMesh.valid``; a warning gives their count.
@@ -160,10 +165,18 @@ def _candidate_pairs(X, N, centers, radius, tet_ok, tets):
 
 
 class _TetVerdicts:
-    """Memoised expensive tests (empty ball, inside) of tetrahedra circumcentres."""
+    """Memoised expensive tests (empty ball, inside) of tetrahedra circumcentres.
 
-    def __init__(self, mesh: Mesh, centers: np.ndarray, tol: float, inside_check: bool):
+    The empty-ball test runs on the tetrahedra of shape quality below ``check_quality``: only
+    there can the computed circumcentre be wrong (its error grows like 1/quality); the
+    circumsphere of a well-shaped Delaunay tetrahedron is empty by construction [inf; measured:
+    the same poles as testing every tetrahedron on every registry mesh, tests/test_skeleton.py].
+    """
+
+    def __init__(self, mesh: Mesh, centers: np.ndarray, tol: float, inside_check: bool,
+                 quality: np.ndarray | None = None, check_quality: float = np.inf):
         self.mesh, self.centers, self.tol, self.inside_check = mesh, centers, tol, inside_check
+        self.quality, self.check_quality = quality, check_quality
         self.tree = cKDTree(mesh.V)
         self.state = np.zeros(len(centers), np.int8)  # 0 unknown, 1 good, −1 bad
         self.n_empty_fail = 0
@@ -175,8 +188,11 @@ class _TetVerdicts:
         if unknown.any():
             tu, idx = np.unique(t[unknown], return_index=True)
             ru = r[unknown][idx]
-            nn, _ = self.tree.query(self.centers[tu], k=1, workers=-1)
-            ok = ru <= nn * (1.0 + self.tol)
+            ok = np.ones(len(tu), bool)
+            check = np.ones(len(tu), bool) if self.quality is None else self.quality[tu] < self.check_quality
+            if check.any():
+                nn, _ = self.tree.query(self.centers[tu[check]], k=1, workers=-1)
+                ok[check] = ru[check] <= nn * (1.0 + self.tol)
             self.n_empty_fail += int((~ok).sum())
             if self.inside_check and ok.any():
                 ins = _winding_inside(self.mesh, self.centers[tu[ok]])
@@ -233,18 +249,48 @@ def _select_mean(n, pi, pt, dist, centers, verdicts):
     return cnt > 0, mean
 
 
+def _select_kernel(n, X, N, tets, centers, radius, tet_ok, deepest, verdicts):
+    """The compiled equivalent of :func:`_select_lazy` over all (vertex, tet) pairs: one pass picks
+    every vertex's best candidate; the vertices whose choice fails the verdicts go through
+    :func:`_select_lazy` on their own candidates only."""
+    from .kernels import best_pole_kernel
+
+    best_key = np.full(n, -np.inf)
+    best_tet = np.full(n, -1, np.int64)
+    best_pole_kernel(X, N, tets, centers, radius, tet_ok, deepest, best_key, best_tet)
+    has = best_tet >= 0
+    ok = np.zeros(n, bool)
+    ok[has] = verdicts.good(best_tet[has], radius[best_tet[has]])
+    failing = has & ~ok
+    if failing.any():
+        sub = tet_ok & failing[tets].any(axis=1)
+        pi, pt, dist, depth = _candidate_pairs(X, N, centers, radius, sub, tets)
+        mine = failing[pi]
+        pi, pt, dist, depth = pi[mine], pt[mine], dist[mine], depth[mine]
+        sel2, t2 = _select_lazy(n, pi, pt, dist, -depth if deepest else dist, verdicts)
+        best_tet[failing] = np.where(sel2[failing], t2[failing], -1)
+        ok[failing] = sel2[failing]
+    return ok, np.where(ok, best_tet, 0)
+
+
 def inner_poles(
     mesh: Mesh,
     *,
     pole: str = "farthest",
     bbox_scale: float = 1.25,
     empty_ball_tol: float = 1e-6,
+    empty_ball_quality: float = 1e-3,
     min_tet_quality: float = 1e-9,
     inside_check: bool = True,
     normals: str = "area",
+    kernel: str = "numba",
     progress: bool | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """Inner Voronoi poles of the vertices of a closed mesh (SPEC §1.1).
+
+    ``empty_ball_quality``: the empty-ball test runs on tetrahedra of shape quality below it
+    (``inf``: on all; see :class:`_TetVerdicts`).  ``kernel``: ``"numba"`` (circumcentres and the
+    farthest/deepest choice in compiled passes) or ``"numpy"`` (the reference); same result.
 
     Returns
     -------
@@ -272,22 +318,35 @@ def inner_poles(
     t1 = time.perf_counter()
     bar.update(1)
     bar.set_postfix_str("circumcentres")
-    tets = D.simplices.astype(np.int64)
-    centers, quality = circumcenters(X, tets)
+    if kernel not in ("numba", "numpy"):
+        raise SkelbenchError(f"unknown skeleton kernel {kernel!r}; use 'numba' or 'numpy'")
+    tets = np.ascontiguousarray(D.simplices, dtype=np.int64)
+    if kernel == "numba":
+        from .kernels import circumcenters_kernel
+
+        centers, quality, radius = np.empty((len(tets), 3)), np.empty(len(tets)), np.empty(len(tets))
+        circumcenters_kernel(X, tets, centers, quality, radius)
+    else:
+        centers, quality = circumcenters(X, tets)
+        radius = np.linalg.norm(centers - X[tets[:, 0]], axis=1)
     lo, hi = X.min(0), X.max(0)
     mid, half = (lo + hi) / 2, (hi - lo) / 2 * bbox_scale
     finite = np.isfinite(centers).all(axis=1)
-    in_box = finite & (np.abs(np.where(finite[:, None], centers, 0) - mid) <= half).all(axis=1)
-    tet_ok = in_box & (quality > min_tet_quality)
     safe = np.where(finite[:, None], centers, 0.0)
-    radius = np.linalg.norm(safe - X[tets[:, 0]], axis=1)
-    pi, pt, dist, depth = _candidate_pairs(X, Nrm, safe, radius, tet_ok, tets)
+    radius = np.where(finite, radius, 0.0)
+    in_box = finite & (np.abs(safe - mid) <= half).all(axis=1)
+    tet_ok = in_box & (quality > min_tet_quality)
     bar.update(1)
     bar.set_postfix_str("poles")
-    verdicts = _TetVerdicts(mesh, centers, empty_ball_tol, inside_check)
+    verdicts = _TetVerdicts(mesh, centers, empty_ball_tol, inside_check, quality, empty_ball_quality)
     if pole == "mean":
+        pi, pt, dist, depth = _candidate_pairs(X, Nrm, safe, radius, tet_ok, tets)
         valid, S = _select_mean(n, pi, pt, dist, centers, verdicts)
+    elif kernel == "numba":
+        valid, tsel = _select_kernel(n, X, Nrm, tets, safe, radius, tet_ok, pole == "deepest", verdicts)
+        S = centers[tsel]
     else:
+        pi, pt, dist, depth = _candidate_pairs(X, Nrm, safe, radius, tet_ok, tets)
         key = dist if pole == "farthest" else -depth
         valid, tsel = _select_lazy(n, pi, pt, dist, key, verdicts)
         S = centers[tsel]
@@ -397,9 +456,11 @@ def extract_skeleton(
     pole: str = "farthest",
     bbox_scale: float = 1.25,
     empty_ball_tol: float = 1e-6,
+    empty_ball_quality: float = 1e-3,
     min_tet_quality: float = 1e-9,
     inside_check: bool = True,
     normals: str = "area",
+    kernel: str = "numba",
     flow_iterations: int = 0,
     flow_step: float = 0.25,
     cache: bool | str | os.PathLike = True,
@@ -413,8 +474,10 @@ def extract_skeleton(
         A validated closed mesh (see :func:`skelbench.load_mesh`).
     pole : {"farthest", "deepest", "mean"}
         Which candidate becomes ``s_i`` (see the module docstring).
-    bbox_scale, empty_ball_tol, min_tet_quality, inside_check :
-        The candidate filters, in the order they are applied.
+    bbox_scale, empty_ball_tol, empty_ball_quality, min_tet_quality, inside_check :
+        The candidate filters (see the module docstring and :func:`inner_poles`).
+    kernel : {"numba", "numpy"}
+        Compiled passes or the numpy reference (same poles; not part of the cache key).
     normals : {"area", "max"}
         Vertex normals for the half-space test.
     flow_iterations, flow_step :
@@ -432,7 +495,8 @@ def extract_skeleton(
     """
     params = {
         "pole": pole, "bbox_scale": float(bbox_scale), "empty_ball_tol": float(empty_ball_tol),
-        "min_tet_quality": float(min_tet_quality), "inside_check": bool(inside_check), "normals": normals,
+        "empty_ball_quality": float(empty_ball_quality), "min_tet_quality": float(min_tet_quality),
+        "inside_check": bool(inside_check), "normals": normals,
         "flow_iterations": int(flow_iterations), "flow_step": float(flow_step),
     }
     if mesh.n_vertices < 5:
@@ -450,8 +514,8 @@ def extract_skeleton(
                 return SkeletalMesh(**arrays, params=params, info=info)
     t0 = time.perf_counter()
     S, valid, Nmesh, info = inner_poles(
-        mesh, pole=pole, bbox_scale=bbox_scale, empty_ball_tol=empty_ball_tol,
-        min_tet_quality=min_tet_quality, inside_check=inside_check, normals=normals, progress=progress,
+        mesh, pole=pole, bbox_scale=bbox_scale, empty_ball_tol=empty_ball_tol, empty_ball_quality=empty_ball_quality,
+        min_tet_quality=min_tet_quality, inside_check=inside_check, normals=normals, kernel=kernel, progress=progress,
     )
     t1 = time.perf_counter()
     if flow_iterations:

@@ -202,3 +202,29 @@ def test_corrupt_cache_is_rebuilt(tmp_path, caplog, damage):
         b = extract_skeleton(m, cache=tmp_path)
     assert "rebuilding" in caplog.text and not b.info["from_cache"]
     np.testing.assert_array_equal(a.radii, b.radii)
+
+
+@requires_data
+@pytest.mark.parametrize("name", ["dragon_10002v", "centaur", "horse_9926v", "cheburashka"])
+@pytest.mark.filterwarnings("ignore")
+def test_empty_ball_test_on_ill_shaped_tets_only_gives_the_same_poles(name):
+    """The empty-ball test runs on tets of quality < 1e-3 only; on the meshes with the most
+    rejected candidates (hundreds by the inside test) the poles equal those of testing every tet."""
+    from skelbench import data
+
+    m = data.load(name)
+    every = extract_skeleton(m, cache=False, kernel="numpy", empty_ball_quality=np.inf)
+    some = extract_skeleton(m, cache=False, kernel="numpy")
+    np.testing.assert_array_equal(some.centers, every.centers)
+
+
+@pytest.mark.parametrize("pole", ["farthest", "deepest"])
+def test_compiled_kernel_equals_the_numpy_reference_up_to_ties(fig13, pole):
+    a = extract_skeleton(fig13, cache=False, kernel="numba", pole=pole)
+    b = extract_skeleton(fig13, cache=False, kernel="numpy", pole=pole)
+    np.testing.assert_array_equal(a.valid, b.valid)
+    np.testing.assert_allclose(a.radii, b.radii, rtol=0, atol=1e-12 * fig13.bbox_diagonal)
+    # candidates of equal radius (mirror-symmetric Voronoi vertices) may be broken differently by
+    # rounding: measured 18 of 9,802 vertices for the farthest pole, all with radii equal to 1e-15
+    differ = np.linalg.norm(a.centers - b.centers, axis=1) > 1e-12 * fig13.bbox_diagonal
+    assert differ.mean() < 0.01
