@@ -38,8 +38,10 @@ def test_mesh_is_canonical_and_immutable():
     assert m.V.flags.c_contiguous and m.F.flags.c_contiguous
     with pytest.raises(ValueError):
         m.V[0, 0] = 5.0
-    with pytest.raises(Exception):
-        m.V = np.zeros((4, 3))  # frozen dataclass
+    import dataclasses
+
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        m.V = np.zeros((4, 3))
 
 
 def test_mesh_copies_its_input():

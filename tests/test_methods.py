@@ -1,7 +1,6 @@
 """The contract every method plugin keeps, parametrised over every yaml in conf/method/."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 import pytest

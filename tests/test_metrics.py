@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skelbench import Mesh, SkelbenchError, epsilon, self_intersections, union_f
+from skelbench import SkelbenchError, epsilon, self_intersections, union_f
 from skelbench.metrics import (detail_error, epsilon_stats, self_intersection_pairs, self_intersection_report,
                                thickness_error, volume, volume_change)
 from skelbench.shapes import ellipsoid, merge, sphere

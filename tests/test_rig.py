@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import requires_data
-from skelbench.rig import (Pose, Rig, RigError, axis_angle, forward_kinematics, load_rig, quaternion_matrix,
+from skelbench.rig import (Pose, RigError, axis_angle, forward_kinematics, load_rig, quaternion_matrix,
                            rig_from_dict, two_bone_rig)
 from skelbench.shapes import ellipsoid
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from skelbench import validate_mesh
-from skelbench.shapes import SHAPES, bent_tube, capsule, ellipsoid, ellipsoid_fig12, ellipsoid_fig13, torus
+from skelbench.shapes import SHAPES, bent_tube, capsule, ellipsoid, ellipsoid_fig12, torus
 
 
 def test_fig13_ellipsoid_counts(fig13):

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skelbench import epsilon, extract_skeleton, self_intersections
+from skelbench import epsilon, self_intersections
 from skelbench.cases import fig12, fig13, prepare
 from skelbench.evolution import evolve
 from skelbench.reconstruction import precompute, reconstruct, triangle_maps
