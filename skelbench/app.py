@@ -34,7 +34,7 @@ from .errors import ConfigError, SkelbenchError
 from .mesh import Mesh
 from .method import Method, Setup
 from .metrics import epsilon_stats, self_intersection_pairs, self_intersections
-from .rig import Pose, build_figure
+from .rig import Pose, build_figure, check_rig
 from .run import deform_and_measure
 from .skeleton import extract_skeleton
 from .skinning import setup_weights
@@ -160,6 +160,7 @@ def run_deform(cfg: DictConfig) -> dict:
         t_skel = skel.info.get("t_total_s", time.perf_counter() - t0)
         rig = build_figure(mesh.V, **OmegaConf.to_container(cfg.rig.figure, resolve=True))
         W_mesh, W_skel = setup_weights(mesh.V, mesh.F, skel.centers, rig, **OmegaConf.to_container(cfg.rig.weights, resolve=True))
+        check_rig(mesh, rig, W_mesh)
         pose = Pose.from_spec(rig, OmegaConf.to_container(cfg.pose, resolve=True))
         method = build_method(cfg)
         setup = Setup(mesh, skel, rig, W_mesh, W_skel)
@@ -253,8 +254,30 @@ def _hydra_main(cfg: DictConfig) -> None:
         sys.exit(2 if isinstance(e, SkelbenchError) else 1)
 
 
+GROUPS = ("shape", "skeleton", "rig", "pose", "method", "experiment")
+
+
+def check_choices(argv: list[str]) -> None:
+    """Refuse ``group=name`` overrides naming no ``conf/<group>/<name>.yaml`` with one line (Hydra's own
+    message is a page); sweep lists (``a,b,c``) are checked item by item."""
+    for arg in argv:
+        group, sep, value = arg.partition("=")
+        group = group.lstrip("+~")
+        if not sep or group not in GROUPS or value in ("", "null") or "(" in value:
+            continue
+        known = sorted(p.stem for p in (Path(CONF_DIR) / group).glob("*.yaml"))
+        for name in value.split(","):
+            if name.strip() not in known:
+                raise ConfigError(f"unknown {group} {name.strip()!r}; choose one of {', '.join(known)} (conf/{group}/)")
+
+
 def main() -> None:
     """Console-script entry point."""
+    try:
+        check_choices(sys.argv[1:])
+    except ConfigError as e:
+        print(f"skelbench: error: {e}", file=sys.stderr)
+        sys.exit(2)
     _hydra_main()
 
 

@@ -372,6 +372,33 @@ def point_segment_distance(P: np.ndarray, A: np.ndarray, B: np.ndarray) -> tuple
     return D, s
 
 
+def check_rig(mesh, rig: Rig, W: np.ndarray | None = None, *, samples: int = 9) -> None:
+    """Refuse a stick figure that does not belong to the mesh; warn about bones that move nothing.
+
+    A bone none of whose ``samples`` points is inside the mesh (winding number > ½) is a
+    :class:`RigError` (another model's figure, or other coordinates); a bone partly outside, or
+    with no vertex of weight ≥ 1e-3 in ``W`` (n, B), is logged as a warning.
+    """
+    import igl
+
+    u = np.linspace(0.0, 1.0, samples)
+    P = (rig.heads[:, None, :] * (1 - u)[None, :, None] + rig.tails[:, None, :] * u[None, :, None]).reshape(-1, 3)
+    inside = (igl.fast_winding_number(mesh.V, mesh.F, np.ascontiguousarray(P)) > 0.5).reshape(rig.n_bones, samples)
+    out = np.flatnonzero(~inside.any(axis=1))
+    if len(out):
+        raise RigError(f"bone {rig.names[out[0]]!r}{f' and {len(out) - 1} more' if len(out) > 1 else ''} lies entirely "
+                       "outside the mesh: the stick figure belongs to another model or uses other coordinates; "
+                       "move its joints inside the mesh")
+    part = np.flatnonzero(~inside.all(axis=1))
+    if len(part):
+        log.warning("%d bones leave the mesh in places (first: %r); their weights may be poor", len(part), rig.names[part[0]])
+    if W is not None:
+        idle = np.flatnonzero(np.asarray(W).max(axis=0) < 1e-3)
+        if len(idle):
+            log.warning("%d bones move no vertex (max weight < 1e-3; first: %r): posing them changes nothing",
+                        len(idle), rig.names[idle[0]])
+
+
 def build_figure(V: np.ndarray, kind: str = "two_bone", **params) -> Rig:
     """A stick figure for the mesh vertices ``V`` from a config: ``two_bone`` (the automatic figure
     along the principal axis; params ``joint_at``, ``margin``), ``file`` (``path`` to .tgf/.yaml)

@@ -367,6 +367,16 @@ def inner_poles(
     return S, valid, Nrm, info
 
 
+def medial_rank(X: np.ndarray, S: np.ndarray, rel: float = 1e-3) -> int:
+    """Dimension of the pole cloud S (0 point, 1 curve, 2 sheet or more): its singular values
+    above ``rel`` × the largest singular value of the surface X (both centred)."""
+    if len(S) < 3:
+        return 0
+    sx = np.linalg.svd(X - X.mean(0), compute_uv=False)[0]
+    ss = np.linalg.svd(S - S.mean(0), compute_uv=False)
+    return int((ss > rel * sx).sum())
+
+
 def tangential_flow(
     X: np.ndarray, S: np.ndarray, F: np.ndarray, valid: np.ndarray, *, iterations: int = 10, step: float = 0.25
 ) -> tuple[np.ndarray, int]:
@@ -528,6 +538,12 @@ def extract_skeleton(
     info["from_cache"] = False
     if info["n_invalid"]:
         log.warning("%d of %d vertices have no inner pole: they keep s = x (R = 0)", info["n_invalid"], len(X))
+    info["medial_rank"] = medial_rank(X, S[valid])
+    if info["medial_rank"] < 2:
+        log.warning(
+            "the medial axis degenerates to a %s (a sphere, spheroid or canal surface): most skeletal triangles "
+            "have no frame and skeleton-based reconstruction is unreliable here (the paper's own caveat, §5)",
+            "point" if info["medial_rank"] == 0 else "curve")
     if not valid.any():
         raise SkeletonError("no vertex has an inner Voronoi pole: is the mesh inside out or flat?")
     arrays = {"centers": S, "radii": R, "faces": mesh.F, "normals": N, "valid": valid}

@@ -63,10 +63,12 @@ def distance_weights(P, rig: Rig, *, power: float = 4.0, k: int = 4) -> np.ndarr
 
 
 def logistic_weights(P, rig: Rig, *, width: float = 0.5) -> np.ndarray:
-    """Two-bone chain: child weight ``σ(4 s / width)``, parent ``1 − σ`` (SPEC §2, §9).
+    """Two-bone chain: child weight ``σ(4 s / (width L))``, parent ``1 − σ`` (SPEC §2, §9).
 
-    ``s = (p − j)·d`` with ``j`` the shared joint and ``d`` the child bone's unit direction;
-    ``width`` is the length over which the weight goes from 12% to 88%.
+    ``s = (p − j)·d`` with ``j`` the shared joint, ``d`` the child bone's unit direction and ``L``
+    its length; ``width`` is the fraction of ``L`` over which the weight goes from 12% to 88%
+    (relative, so the weights do not change with the model's scale; 0.5 on the unit ellipsoid
+    is SPEC §9's σ(4x/0.5)).
     """
     if rig.n_bones != 2 or rig.parents[1] != 0:
         raise RigError("logistic weights need a two-bone chain (bone 1 the child of bone 0); use distance or heat weights")
@@ -75,9 +77,9 @@ def logistic_weights(P, rig: Rig, *, width: float = 0.5) -> np.ndarray:
     P = _check_points(P)
     j = rig.heads[1]
     d = rig.tails[1] - j
-    d = d / np.linalg.norm(d)
-    s = (P - j) @ d
-    w1 = 0.5 * (1.0 + np.tanh(2.0 * s / width))  # σ(4s/width), overflow-free
+    L = np.linalg.norm(d)
+    s = (P - j) @ (d / L)
+    w1 = 0.5 * (1.0 + np.tanh(2.0 * s / (width * L)))  # σ(4s/(width L)), overflow-free
     return np.stack([1.0 - w1, w1], axis=1)
 
 

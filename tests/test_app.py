@@ -138,3 +138,15 @@ def test_every_skeleton_config_is_accepted_by_extract_skeleton(skeleton):
 
     params = OmegaConf.to_container(compose([f"skeleton={skeleton}"]).skeleton)
     assert set(params) <= set(inspect.signature(extract_skeleton).parameters)
+
+
+def test_unknown_config_choices_are_one_line(tmp_path):
+    one_line_error(run("method=nope", f"hydra.run.dir={tmp_path}"), "unknown method 'nope'; choose one of")
+    one_line_error(run("-m", "method=ssd", "shape=ellipsoid,nowhere", f"hydra.sweep.dir={tmp_path}"), "unknown shape 'nowhere'")
+
+
+def test_a_rig_outside_the_mesh_is_one_line(tmp_path):
+    p = tmp_path / "far.yaml"
+    p.write_text("joints: {a: [5, 5, 5], b: [6, 5, 5]}\nbones: [{name: away, from: a, to: b}]\n")
+    one_line_error(run("shape=ellipsoid", "rig=file", f"rig.figure.path={p}", "pose=identity", f"hydra.run.dir={tmp_path}"),
+                   "lies entirely outside the mesh")

@@ -106,3 +106,20 @@ def test_two_bone_rig_on_the_ellipsoid_runs_along_the_long_axis():
     r = two_bone_rig(ellipsoid(40, 21).V)
     np.testing.assert_allclose(r.joints, [[-1, 0, 0], [0, 0, 0], [1, 0, 0]], atol=1e-12)
     assert r.names == ("left", "right") and r.parents.tolist() == [-1, 0]
+
+
+def test_a_rig_outside_the_mesh_is_refused_and_idle_bones_warned(caplog):
+    import logging
+
+    from skelbench.rig import check_rig
+
+    m = ellipsoid(30, 16)
+    far = rig_from_dict({"joints": {"a": [5, 5, 5], "b": [6, 5, 5]}, "bones": [{"name": "away", "from": "a", "to": "b"}]})
+    with pytest.raises(RigError, match="'away' lies entirely outside the mesh"):
+        check_rig(m, far)
+    r = two_bone_rig(m.V, margin=0.05)
+    W = np.zeros((m.n_vertices, 2))
+    W[:, 0] = 1.0
+    with caplog.at_level(logging.WARNING):
+        check_rig(m, r, W)
+    assert "move no vertex" in caplog.text and "'right'" in caplog.text

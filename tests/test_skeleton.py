@@ -228,3 +228,48 @@ def test_compiled_kernel_equals_the_numpy_reference_up_to_ties(fig13, pole):
     # rounding: measured 18 of 9,802 vertices for the farthest pole, all with radii equal to 1e-15
     differ = np.linalg.norm(a.centers - b.centers, axis=1) > 1e-12 * fig13.bbox_diagonal
     assert differ.mean() < 0.01
+
+
+@pytest.mark.parametrize("axes,rank,word", [((1, 1, 1), 0, "point"), ((1, 0.5, 0.5), 1, "curve"), ((1, 0.5, 0.25), 2, None)])
+def test_degenerate_medial_axes_are_flagged(caplog, axes, rank, word):
+    """A sphere's medial axis is a point, a spheroid's a segment (the paper's canal-surface caveat)."""
+    m = ellipsoid(40, 21, axes)
+    with caplog.at_level(logging.WARNING):
+        sk = extract_skeleton(m, cache=False)
+    assert sk.info["medial_rank"] == rank
+    if word:
+        assert f"degenerates to a {word}" in caplog.text
+    else:
+        assert "degenerates" not in caplog.text
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1e6])
+def test_the_pipeline_scales_with_the_model(scale):
+    """Results scale with the model; no tolerance is absolute."""
+    from skelbench import Mesh, SkeletalMesh, epsilon
+    from skelbench.method import Setup
+    from skelbench.reconstruction import precompute, reconstruct
+    from skelbench.rig import Pose, two_bone_rig
+    from skelbench.skinning import setup_weights
+
+    m = ellipsoid(40, 21)
+    ms = Mesh(scale * m.V, m.F)
+    sk, sks = extract_skeleton(m, cache=False), extract_skeleton(ms, cache=False)
+    # the skeleton scales: radii exactly; poles except where equal-radius candidates tie (measured 18-21 of 802)
+    np.testing.assert_allclose(sks.radii / scale, sk.radii, rtol=0, atol=1e-12)
+    assert (np.linalg.norm(sks.centers / scale - sk.centers, axis=1) > 1e-9).mean() < 0.05
+
+    def run(mesh, skel):
+        rig = two_bone_rig(mesh.V)
+        Wm, Ws = setup_weights(mesh.V, mesh.F, skel.centers, rig, kind="logistic", width=0.5)
+        setup = Setup(mesh, skel, rig, Wm, Ws)
+        Sd = setup.deformed_skeleton(Pose.from_spec(rig, {"bones": {"right": {"axis": [0, 1, 0], "angle_deg": 30}}}))
+        X = reconstruct(precompute(mesh, skel), Sd)
+        return X, epsilon(X, Sd, skel.radii)
+
+    # given the same skeleton scaled, the method and ε scale to rounding
+    scaled = SkeletalMesh(scale * sk.centers, scale * sk.radii, sk.faces, sk.normals, sk.valid)
+    X1, e1 = run(m, sk)
+    Xs, es = run(ms, scaled)
+    np.testing.assert_allclose(Xs / scale, X1, rtol=0, atol=1e-9)
+    assert es / scale == pytest.approx(e1, rel=1e-9)

@@ -6,4 +6,4 @@ figure:
   margin: 0.0       # shorten both ends by this fraction (keeps the bones inside)
 weights:
   kind: logistic    # logistic | distance | rigid | heat
-  width: 0.5        # length over which the child's weight goes from 12% to 88%
+  width: 0.5        # fraction of the child bone's length over which its weight goes from 12% to 88%
