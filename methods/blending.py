@@ -23,6 +23,7 @@ import numpy as np
 from scipy.special import erf
 
 from skelbench.method import Method, Setup
+from skelbench.mesh import bbox_diagonal
 from skelbench.rig import Pose, Rig, forward_kinematics, point_segment_distance
 from skelbench.skinning import normalize_rows
 
@@ -35,7 +36,7 @@ def convolution_weights(S: np.ndarray, R: np.ndarray, rig: Rig, sigma_scale: flo
     D, _ = point_segment_distance(S, A, Bt)
     near = D.argmin(axis=1)
     sig = np.array([R[near == b].mean() if (near == b).any() else R.mean() for b in range(rig.n_bones)])
-    sig = np.maximum(sigma_scale * sig, 1e-9 * float(np.linalg.norm(A.max(0) - A.min(0)) + 1))
+    sig = np.maximum(sigma_scale * sig, 1e-9 * max(bbox_diagonal(rig.joints), float(np.abs(rig.joints).max()), 1e-300))
     d = Bt - A
     L = np.linalg.norm(d, axis=1)
     u = d / L[:, None]

@@ -15,8 +15,11 @@ In a sweep a failing job becomes a ``failed`` row and the sweep goes on.  In a s
 """
 from __future__ import annotations
 
+import errno
 import json
 import logging
+import os
+import signal
 import sys
 import time
 import traceback
@@ -140,6 +143,30 @@ def _print_skeleton(row: dict) -> None:
     ]))
 
 
+FAULTS = ("raise", "kill", "exit", "nospace")
+
+
+def _inject_fault(method: str, stage: str) -> None:
+    """Fault injection for the reliability tests: ``SKELBENCH_FAULT=<kind>:<method>[:<stage>]`` makes
+    the jobs of that method raise, be killed by SIGKILL, exit the worker process abruptly
+    (a crashed joblib worker), or meet a full disk when writing (``nospace``, stage ``write``).
+    Unset in normal use; documented in README's reliability section."""
+    spec = os.environ.get("SKELBENCH_FAULT", "")
+    if not spec:
+        return
+    kind, _, rest = spec.partition(":")
+    target, _, at = rest.partition(":")
+    if kind not in FAULTS or target != method or (at or ("write" if kind == "nospace" else "run")) != stage:
+        return
+    if kind == "raise":
+        raise RuntimeError(f"injected fault in {method}")
+    if kind == "kill":
+        os.kill(os.getpid(), signal.SIGKILL)
+    if kind == "exit":
+        os._exit(70)
+    raise OSError(errno.ENOSPC, f"No space left on device (injected for {method})")
+
+
 def run_deform(cfg: DictConfig) -> dict:
     """One deformation job (see the module docstring); returns its row."""
     spec = _spec(cfg)
@@ -163,18 +190,31 @@ def run_deform(cfg: DictConfig) -> dict:
         check_rig(mesh, rig, W_mesh)
         pose = Pose.from_spec(rig, OmegaConf.to_container(cfg.pose, resolve=True))
         method = build_method(cfg)
+        _inject_fault(names["method"], "run")
         setup = Setup(mesh, skel, rig, W_mesh, W_skel)
         out = deform_and_measure(setup, method, pose, rest_pairs=self_intersection_pairs(mesh.V, mesh.F))
     except Exception as e:  # noqa: BLE001 - every failure becomes a recorded row
         row = records.ordered({**base, "status": "failed", "error": f"{type(e).__name__}: {e}"})
         log.debug("job failed", exc_info=True)
-        _write_row(results_dir, key, row)
-        _write_traceback(traceback.format_exc())
+        try:
+            _write_row(results_dir, key, row)
+            _write_traceback(traceback.format_exc())
+        except OSError as w:  # a full or read-only results folder: say so, keep the original error
+            log.error("could not record the failed row in %s (%s)", results_dir, w)
         raise
     row = records.ordered({**base, **out["row"], "status": "ok", "error": "", "vertices": mesh.n_vertices,
                            "triangles": mesh.n_faces, "bbox_diagonal": mesh.bbox_diagonal, "t_skeleton_s": t_skel})
-    _save_meshes(results_dir, key, mesh, out)
-    _write_row(results_dir, key, row)
+    try:
+        _inject_fault(names["method"], "write")
+        _save_meshes(results_dir, key, mesh, out)
+        _write_row(results_dir, key, row)
+    except OSError as e:  # a full or read-only folder: try to leave a failed row, then fail the job
+        failed = records.ordered({**base, "status": "failed", "error": f"{type(e).__name__}: {e}"})
+        try:
+            _write_row(results_dir, key, failed)
+        except OSError as w:
+            log.error("could not record the failed row in %s (%s)", results_dir, w)
+        raise
     print(f"{names['method']:>20s} on {names['shape']} / {names['pose']}: eps {row['eps']:.4g}  "
           f"self-intersections {row['self_intersections']} (new {row['self_intersections_new']})  "
           f"precompute {row['t_precompute_s']:.3f} s  deform {row['t_deform_s']:.3f} s")

@@ -30,6 +30,7 @@ from tqdm.auto import tqdm
 
 from .errors import SkelbenchError
 from .laplacian import Factor
+from .mesh import bbox_diagonal
 from .metrics import self_intersections, union_f
 from .segments import group_argmin
 
@@ -107,7 +108,7 @@ def evolve(
     X = np.array(X0, dtype=np.float64)
     Sd = np.asarray(Sd, dtype=np.float64)
     R = np.asarray(R, dtype=np.float64)
-    diag = float(np.linalg.norm(X.max(0) - X.min(0)))
+    diag = bbox_diagonal(X)
     pick = paper_argmin if candidates == "paper" else exact_argmin
 
     def measure(it, t_iter):

@@ -86,10 +86,8 @@ class Mesh:
 
     @cached_property
     def bbox_diagonal(self) -> float:
-        """Length of the axis-aligned bounding-box diagonal (the scale of every tolerance)."""
-        if self.n_vertices == 0:
-            return 0.0
-        return float(np.linalg.norm(self.V.max(axis=0) - self.V.min(axis=0)))
+        """The bounding-box diagonal (the scale of every tolerance): see :func:`bbox_diagonal`."""
+        return bbox_diagonal(self.V)
 
     @cached_property
     def content_hash(self) -> str:
@@ -148,6 +146,21 @@ def _face_cross(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 def _normalize(X: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(X, axis=1, keepdims=True)
     return np.divide(X, n, out=np.zeros_like(X), where=n > 0)
+
+
+def bbox_diagonal(V: np.ndarray) -> float:
+    """Diagonal of the bounding box in the principal axes of the points V (n, 3).
+
+    Equal to the axis-aligned box's diagonal for shapes aligned with the axes (the ellipsoids),
+    and unchanged by any rigid motion — so every tolerance and every relative metric is too.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    if len(V) == 0:
+        return 0.0
+    C = V - V.mean(axis=0)
+    _, _, Wt = np.linalg.svd(C, full_matrices=False)
+    P = C @ Wt.T
+    return float(np.linalg.norm(P.max(axis=0) - P.min(axis=0)))
 
 
 def signed_volume(V: np.ndarray, F: np.ndarray) -> float:
@@ -342,7 +355,7 @@ def _check_zero_area(V: np.ndarray, F: np.ndarray, src):
 
 def _merge_duplicate_vertices(V: np.ndarray, F: np.ndarray, rel_tol: float = 1e-12):
     """Merge vertices closer than ``rel_tol`` × bbox diagonal.  Returns (V', F', index map)."""
-    diag = float(np.linalg.norm(V.max(0) - V.min(0))) or 1.0
+    diag = bbox_diagonal(V) or 1.0
     q = np.round(V / (diag * rel_tol)).astype(np.int64)
     _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
     order = np.argsort(first)  # keep the original vertex order

@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 
 from .errors import SkelbenchError
 from .laplacian import cotan_laplacian
-from .mesh import signed_volume
+from .mesh import bbox_diagonal, signed_volume
 
 
 # ---------------------------------------------------------------------------- input checks
@@ -120,12 +120,12 @@ def epsilon_stats(points, centers, radii, *, scale: float | None = None) -> dict
 
     Returns a dict with ``eps`` (Σ|f|), ``eps_signed`` (Σf), ``eps_mean`` (mean |f|),
     ``eps_max`` (max |f|) and ``eps_rel`` (ε / ``scale``; ``scale`` defaults to the bounding-box
-    diagonal of ``points``, so ε is comparable across model sizes).
+    diagonal of ``points`` in their principal axes, :func:`skelbench.mesh.bbox_diagonal`, so ε is
+    comparable across model sizes and unchanged by rigid motions).
     """
     f = union_f(points, centers, radii)
-    Z = np.asarray(points, dtype=np.float64)
     if scale is None:
-        scale = float(np.linalg.norm(Z.max(0) - Z.min(0))) if len(Z) else 1.0
+        scale = bbox_diagonal(points) if len(f) else 1.0
     if not (scale > 0):
         raise SkelbenchError(f"scale must be > 0, got {scale}")
     a = np.abs(f)
@@ -197,7 +197,7 @@ def thickness_error(points, centers, radii, *, scale: float | None = None) -> di
         raise SkelbenchError(f"thickness needs one ball per vertex: {len(X)} points, {len(c)} balls")
     e = np.abs(np.linalg.norm(X - c, axis=1) - r)
     if scale is None:
-        scale = float(np.linalg.norm(X.max(0) - X.min(0)))
+        scale = bbox_diagonal(X)
     return {"thickness_mean": float(e.mean()), "thickness_max": float(e.max()), "thickness_rel": float(e.mean() / scale)}
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import SkelbenchError
+from .mesh import bbox_diagonal
 from .rig import Rig, RigError, point_segment_distance
 
 
@@ -53,7 +54,7 @@ def distance_weights(P, rig: Rig, *, power: float = 4.0, k: int = 4) -> np.ndarr
     if power <= 0 or k < 1:
         raise SkelbenchError("distance weights need power > 0 and k >= 1")
     D, _ = point_segment_distance(_check_points(P), rig.heads, rig.tails)
-    scale = float(np.linalg.norm(rig.joints.max(0) - rig.joints.min(0)))
+    scale = bbox_diagonal(rig.joints)
     D = np.maximum(D, 1e-9 * scale)
     W = D ** (-power)
     if k < rig.n_bones:
@@ -106,7 +107,7 @@ def heat_weights(V, F, rig: Rig, *, heat: float = 1.0, visibility: bool = True) 
         b = D.argmin(axis=1)
         Q = rig.heads[b] + s[np.arange(len(V)), b, None] * (rig.tails[b] - rig.heads[b])
         vis = _segments_clear(V, F, V, Q)
-    scale = float(np.linalg.norm(V.max(0) - V.min(0)))
+    scale = bbox_diagonal(V)
     H = np.where(vis, heat / np.maximum(dmin, 1e-9 * scale) ** 2, 0.0)
     if not (H > 0).any():
         raise RigError("no vertex sees its nearest bone: are the bones inside the mesh?")
@@ -126,7 +127,7 @@ def _segments_clear(V, F, A, B) -> np.ndarray:
     d = B - A
     L = np.linalg.norm(d, axis=1)
     u = np.divide(d, L[:, None], out=np.zeros_like(d), where=L[:, None] > 0)
-    eps = 1e-6 * float(np.linalg.norm(V.max(0) - V.min(0)))
+    eps = 1e-6 * bbox_diagonal(V)
     t = first_hit_distance(V, F, A + eps * u, u)
     return ~(t < L - 2 * eps)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skelbench import epsilon, self_intersections
+from skelbench import epsilon, extract_skeleton, self_intersections
 from skelbench.cases import fig12, fig13, prepare
 from skelbench.evolution import evolve
 from skelbench.reconstruction import precompute, reconstruct, triangle_maps
@@ -137,3 +137,51 @@ def test_numba_kernel_equals_the_numpy_reference(f13):
     p, pre = f13
     for Sd in (p.Sd, p.skel.centers, 1.3 * p.skel.centers):
         np.testing.assert_allclose(reconstruct(pre, Sd), reconstruct(pre, Sd, kernel="numpy"), atol=1e-12, rtol=0)
+
+
+def test_a_cholesky_failure_is_a_clear_error():
+    import scipy.sparse as sp
+
+    from skelbench import SkelbenchError
+    from skelbench.laplacian import factorize
+
+    A = sp.diags([1.0, -1.0, 2.0]).tocsr()  # indefinite: no Cholesky factor exists
+    with pytest.raises(SkelbenchError, match="sparse Cholesky failed"):
+        factorize(A, backend="cholespy")
+    with pytest.raises(SkelbenchError, match="NaN"):
+        factorize(sp.diags([1.0, np.nan, 2.0]))
+
+
+def test_vertices_without_a_pole_give_no_nan():
+    """Vertices with R = 0 (no pole: s = x) keep the mesh normal; the method stays finite."""
+    from skelbench import SkeletalMesh
+    from skelbench.rig import two_bone_rig
+    from skelbench.shapes import ellipsoid
+    from skelbench.skinning import lbs, point_weights
+
+    m = ellipsoid(40, 21)
+    sk = extract_skeleton(m)
+    dead = np.arange(0, m.n_vertices, 7)
+    C, R, valid = sk.centers.copy(), sk.radii.copy(), sk.valid.copy()
+    C[dead], R[dead], valid[dead] = m.V[dead], 0.0, False
+    N = sk.normals.copy()
+    N[dead] = m.vertex_normals[dead]
+    sk2 = SkeletalMesh(C, R, sk.faces, N, valid)
+    rig = two_bone_rig(m.V)
+    R_, t_ = forward_kinematics(rig, Pose.from_spec(rig, {"bones": {"right": {"axis": [0, 1, 0], "angle_deg": 30}}}))
+    X = reconstruct(precompute(m, sk2), lbs(C, point_weights(C, rig, "logistic"), R_, t_))
+    assert np.isfinite(X).all()
+
+
+def test_obtuse_triangles_with_negative_cotan_weights_keep_i_plus_l_spd():
+    """The cotan Laplacian is the FEM stiffness matrix: PSD even with negative weights."""
+    from skelbench.laplacian import cotan_laplacian
+    from skelbench.shapes import ellipsoid
+
+    m = ellipsoid(40, 21, (1.0, 0.5, 0.05))  # thin: many obtuse triangles
+    L = cotan_laplacian(m.V, m.F).tocoo()
+    off = L.row != L.col
+    assert (L.data[off] > 0).any()  # positive off-diagonal entries = negative cotan weights
+    sk = extract_skeleton(m)
+    pre = precompute(m, sk)  # factorises I + L (a failure would raise)
+    np.testing.assert_allclose(reconstruct(pre, sk.centers), m.V, atol=1e-10, rtol=0)
