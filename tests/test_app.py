@@ -150,3 +150,14 @@ def test_a_rig_outside_the_mesh_is_one_line(tmp_path):
     p.write_text("joints: {a: [5, 5, 5], b: [6, 5, 5]}\nbones: [{name: away, from: a, to: b}]\n")
     one_line_error(run("shape=ellipsoid", "rig=file", f"rig.figure.path={p}", "pose=identity", f"hydra.run.dir={tmp_path}"),
                    "lies entirely outside the mesh")
+
+
+def test_a_bad_pose_is_one_line(tmp_path):
+    one_line_error(run("shape=ellipsoid", "pose.bones.right.angle_deg=nan", f"hydra.run.dir={tmp_path}"), "finite")
+    one_line_error(run("shape=ellipsoid", "+pose.bones.nope.angle_deg=3", "+pose.bones.nope.axis=[0,0,1]",
+                       f"hydra.run.dir={tmp_path}"), "unknown bone 'nope'")
+
+
+def test_a_bad_method_parameter_is_one_line(tmp_path):
+    one_line_error(run("shape=ellipsoid", "method=homotopy", "method.levels=0", f"hydra.run.dir={tmp_path}"),
+                   "homotopy needs levels >= 1")
