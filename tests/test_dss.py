@@ -1,0 +1,91 @@
+"""Displaced subdivision surfaces (SPEC §5): encode, decode, deform the control mesh."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import requires_data
+from skelbench import extract_skeleton
+from skelbench.cases import fig13
+from skelbench.dss import encode, encoding_error, subdivision_matrix, surface_distance
+from skelbench.method import Setup
+from skelbench.mesh import Mesh
+from skelbench.reconstruction import precompute, reconstruct
+from skelbench.rig import Pose
+from skelbench.skinning import setup_weights
+
+
+def test_subdivision_matrix_equals_repeated_loop():
+    import igl
+
+    from skelbench.shapes import ellipsoid
+
+    m = ellipsoid(12, 7)
+    S, F2 = subdivision_matrix(m.F, m.n_vertices, 2)
+    V2, G2 = igl.loop(m.V, m.F, 2)
+    np.testing.assert_allclose(S @ m.V, V2, atol=1e-14)
+    np.testing.assert_array_equal(F2, G2)
+
+
+@pytest.fixture(scope="module")
+def bunny():
+    from conftest import have_data
+
+    if not have_data():
+        pytest.skip("registry meshes not available")
+    from skelbench import data
+
+    m = data.load("bunny_3485v")
+    return m, encode(m, target_faces=800, levels=2)
+
+
+@requires_data
+def test_encoding_is_accurate_and_closed(bunny):
+    m, d = bunny
+    assert d.control.n_faces == 800 and len(d.faces) == 800 * 16
+    err = encoding_error(d, m)
+    assert err["hausdorff_rel"] < 0.012 and err["rms_rel"] < 0.0012  # measured 0.0062 / 0.00058; margin 2x
+    assert d.info["hits"] > 0.99  # measured 1.0: every vertex displaced by a ray hit
+
+
+@requires_data
+def test_identity_pose_through_the_control_mesh_reproduces_the_dense_mesh(bunny):
+    """Encode → deform C0 with the identity pose (variational) → decode: the dense mesh within the encoding error."""
+    from skelbench.rig import two_bone_rig
+
+    m, d = bunny
+    C0 = d.control
+    sk = extract_skeleton(C0)
+    rig = two_bone_rig(C0.V)
+    Wm, Ws = setup_weights(C0.V, C0.F, sk.centers, rig, kind="distance")
+    setup = Setup(C0, sk, rig, Wm, Ws)
+    C = reconstruct(precompute(C0, sk), setup.deformed_skeleton(Pose.identity(rig)))
+    np.testing.assert_allclose(C, C0.V, atol=1e-10)
+    h, r = surface_distance(Mesh(d.decode(C), d.faces), m)
+    err = encoding_error(d, m)
+    assert h <= err["hausdorff_rel"] + 1e-9 and r <= err["rms_rel"] + 1e-9
+
+
+def test_deforming_the_dss_follows_the_dense_deformation():
+    """Fig. 13's bend on the dense ellipsoid vs on its DSS (1.2K control triangles, 2 Loop levels)."""
+    case = fig13()
+    dense = case.mesh
+    d = encode(dense, target_faces=1200, levels=2)
+
+    def deform(mesh):
+        sk = extract_skeleton(mesh)
+        from skelbench.rig import two_bone_rig
+
+        rig = two_bone_rig(mesh.V)
+        Wm, Ws = setup_weights(mesh.V, mesh.F, sk.centers, rig, kind="logistic", width=0.5)
+        setup = Setup(mesh, sk, rig, Wm, Ws)
+        pose = Pose.from_spec(rig, {"bones": {"right": {"axis": [0, 1, 0], "angle_deg": 30}}})
+        return reconstruct(precompute(mesh, sk), setup.deformed_skeleton(pose))
+
+    Xd = Mesh(deform(dense), dense.F)
+    Xs = Mesh(d.decode(deform(d.control)), d.faces)
+    h, r = surface_distance(Xs, Xd)
+    err = encoding_error(d, dense)
+    # measured: encoding error 2.6e-4 / 7.4e-5 (Hausdorff / RMS of the diagonal); after the bend the DSS
+    # and the dense result differ by 1.0e-2 / 1.9e-3 (the coarse skeleton bends differently); margin 2x
+    assert r < 4e-3 and h < 2e-2, (h, r, err)
