@@ -11,6 +11,7 @@ defaults:
   - rig: auto
   - pose: bend30
   - method: variational
+  - dss: "off"            # "on": deform a displaced subdivision surface (conf/dss/on.yaml)
   - _self_
   - optional experiment: null   # last: an experiment overrides the root keys (results_dir, report)
 

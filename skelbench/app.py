@@ -36,7 +36,7 @@ from . import records
 from .errors import ConfigError, SkelbenchError
 from .mesh import Mesh
 from .method import Method, Setup
-from .metrics import epsilon_stats, self_intersection_pairs, self_intersections
+from .metrics import epsilon_stats, self_intersection_pairs, self_intersection_report, self_intersections
 from .rig import Pose, build_figure, check_rig
 from .run import deform_and_measure
 from .skeleton import extract_skeleton
@@ -105,7 +105,11 @@ def _skeleton(cfg: DictConfig, mesh: Mesh):
 def _spec(cfg: DictConfig) -> dict:
     """Everything that determines a job's result (the key of its row)."""
     keys = ("shape", "skeleton", "rig", "pose", "method")
-    return {k: OmegaConf.to_container(cfg[k], resolve=True) for k in keys}
+    spec = {k: OmegaConf.to_container(cfg[k], resolve=True) for k in keys}
+    dss = cfg.get("dss")
+    if dss is not None and dss.get("enabled"):
+        spec["dss"] = OmegaConf.to_container(dss, resolve=True)
+    return spec
 
 
 # ---------------------------------------------------------------------------- tasks
@@ -180,8 +184,19 @@ def run_deform(cfg: DictConfig) -> dict:
         _copy_row(done)
         return done
     base = {**names, "key": key, "params": json.dumps(spec["method"], sort_keys=True), **records.provenance()}
+    dss, extra = None, {}
     try:
         mesh = build_shape(cfg)
+        if "dss" in spec:  # deform the control mesh; the detail comes back as displacements
+            from .dss import encode, encoding_error
+
+            t0 = time.perf_counter()
+            dss = encode(mesh, target_faces=spec["dss"]["target_faces"], levels=spec["dss"]["levels"],
+                         max_hit=spec["dss"]["max_hit"])
+            extra = {"dss_control_faces": dss.control.n_faces, "dss_fine_faces": len(dss.faces),
+                     "t_dss_encode_s": time.perf_counter() - t0,
+                     **{f"dss_{k}": v for k, v in encoding_error(dss, mesh).items()}}
+            mesh = dss.control
         t0 = time.perf_counter()
         skel = _skeleton(cfg, mesh)
         t_skel = skel.info.get("t_total_s", time.perf_counter() - t0)
@@ -193,6 +208,14 @@ def run_deform(cfg: DictConfig) -> dict:
         _inject_fault(names["method"], "run")
         setup = Setup(mesh, skel, rig, W_mesh, W_skel)
         out = deform_and_measure(setup, method, pose, rest_pairs=self_intersection_pairs(mesh.V, mesh.F))
+        if dss is not None:
+            t0 = time.perf_counter()
+            fine = dss.decode(out["V"])
+            extra["t_dss_decode_s"] = time.perf_counter() - t0
+            rest = dss.decode()
+            rep = self_intersection_report(fine, dss.faces, self_intersection_pairs(rest, dss.faces))
+            extra.update({f"dss_fine_{k}": v for k, v in rep.items()})
+            out["fine"], out["fine_faces"] = fine, dss.faces
     except Exception as e:  # noqa: BLE001 - every failure becomes a recorded row
         row = records.ordered({**base, "status": "failed", "error": f"{type(e).__name__}: {e}"})
         log.debug("job failed", exc_info=True)
@@ -202,8 +225,9 @@ def run_deform(cfg: DictConfig) -> dict:
         except OSError as w:  # a full or read-only results folder: say so, keep the original error
             log.error("could not record the failed row in %s (%s)", results_dir, w)
         raise
-    row = records.ordered({**base, **out["row"], "status": "ok", "error": "", "vertices": mesh.n_vertices,
-                           "triangles": mesh.n_faces, "bbox_diagonal": mesh.bbox_diagonal, "t_skeleton_s": t_skel})
+    row = records.ordered({**base, **out["row"], **extra, "status": "ok", "error": "", "vertices": mesh.n_vertices,
+                           "triangles": mesh.n_faces, "bbox_diagonal": mesh.bbox_diagonal, "t_skeleton_s": t_skel,
+                           "dss": dss is not None})
     try:
         _inject_fault(names["method"], "write")
         _save_meshes(results_dir, key, mesh, out)
@@ -256,6 +280,8 @@ def _save_meshes(results_dir: Path, key: str, mesh: Mesh, out: dict) -> None:
                  VD=np.ascontiguousarray(absf), VDheader=["abs_f"])
     np.savez_compressed(d / f"{key}.npz", V=out["V"], Sd=out["Sd"], f=out["f"], F=mesh.F, V0=mesh.V,
                         S0=out["S0"])
+    if "fine" in out:  # the detailed DSS surface
+        igl.writePLY(str(d / f"{key}_fine.ply"), np.ascontiguousarray(out["fine"]), np.ascontiguousarray(out["fine_faces"]))
     hist = out["info"].get("evolution")
     if hist:
         records.write_json_atomic(results_dir / "history" / f"{key}.json", hist)
@@ -294,7 +320,7 @@ def _hydra_main(cfg: DictConfig) -> None:
         sys.exit(2 if isinstance(e, SkelbenchError) else 1)
 
 
-GROUPS = ("shape", "skeleton", "rig", "pose", "method", "experiment")
+GROUPS = ("shape", "skeleton", "rig", "pose", "method", "experiment", "dss")
 
 
 def check_choices(argv: list[str]) -> None:

@@ -401,8 +401,9 @@ def check_rig(mesh, rig: Rig, W: np.ndarray | None = None, *, samples: int = 9) 
 
 def build_figure(V: np.ndarray, kind: str = "two_bone", **params) -> Rig:
     """A stick figure for the mesh vertices ``V`` from a config: ``two_bone`` (the automatic figure
-    along the principal axis; params ``joint_at``, ``margin``), ``file`` (``path`` to .tgf/.yaml)
-    or ``registry`` (``name`` of a registry .tgf entry)."""
+    along the principal axis; params ``joint_at``, ``margin``), ``file`` (``path`` to .tgf/.yaml),
+    ``registry`` (``name`` of a registry .tgf entry) or ``builtin`` (``name`` of a figure shipped in
+    ``skelbench/rigs/``, e.g. ``armadillo``)."""
     if kind == "two_bone":
         return two_bone_rig(V, **params)
     if kind == "file":
@@ -411,4 +412,10 @@ def build_figure(V: np.ndarray, kind: str = "two_bone", **params) -> Rig:
         from .data import fetch
 
         return load_rig(fetch(params["name"]))
-    raise RigError(f"unknown stick-figure kind {kind!r}; use two_bone, file or registry")
+    if kind == "builtin":
+        path = Path(__file__).resolve().parent / "rigs" / f"{params['name']}.yaml"
+        if not path.exists():
+            known = sorted(p.stem for p in path.parent.glob("*.yaml"))
+            raise RigError(f"no built-in stick figure {params['name']!r}; built-in: {', '.join(known)}")
+        return load_rig(path)
+    raise RigError(f"unknown stick-figure kind {kind!r}; use two_bone, file, registry or builtin")

@@ -178,12 +178,19 @@ SHAPES = {
 
 
 def armadillo_346k() -> Mesh:
-    """The paper's dense Armadillo stand-in: one Loop step of the registry's 86,482-triangle
-    libigl Armadillo, 345,928 triangles (the paper's 346K; SPEC §8)."""
+    """The paper's dense Armadillo: the full Stanford model (345,944 triangles) when registry entry
+    ``armadillo_stanford`` is in the data folder — moved and scaled onto the libigl Armadillo's
+    centroid and bbox diagonal, the frame of the built-in stick figure (same orientation assumed;
+    ``check_rig`` refuses the figure if not) — else its stand-in, one Loop step of the registry's
+    86,482-triangle libigl Armadillo, 345,928 triangles (SPEC §8)."""
     import igl
 
-    from .data import load
+    from .data import REGISTRY, data_dir, load
 
     base = load("armadillo")
+    if (data_dir() / REGISTRY["armadillo_stanford"].filename).exists():
+        full = load("armadillo_stanford")
+        s = base.bbox_diagonal / full.bbox_diagonal
+        return Mesh((full.V - full.V.mean(0)) * s + base.V.mean(0), full.F)
     V, F = igl.loop(base.V, base.F, 1)
     return Mesh(V, F)

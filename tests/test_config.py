@@ -35,7 +35,7 @@ def test_every_rig_builds_a_figure_and_weights(rig):
 
     cfg = compose([f"rig={rig}"] + ([f"rig.figure.path={ROOT}/tests/data/chain.yaml"] if rig == "file" else []))
     fig = to_dict(cfg.rig.figure)
-    if fig["kind"] == "registry":
+    if fig["kind"] in ("registry", "builtin"):
         if not have_data():
             pytest.skip("registry rigs need the data folder")
         from skelbench import data
@@ -44,17 +44,28 @@ def test_every_rig_builds_a_figure_and_weights(rig):
     else:
         mesh = ellipsoid(30, 16)
     r = build_figure(mesh.V, **fig)
+    from skelbench.rig import check_rig
+
+    check_rig(mesh, r)  # every bone of every shipped figure is inside its mesh
     skel = extract_skeleton(mesh)
     W_mesh, W_skel = setup_weights(mesh.V, mesh.F, skel.centers, r, **to_dict(cfg.rig.weights))
     assert W_mesh.shape == (mesh.n_vertices, r.n_bones) and W_skel.shape == W_mesh.shape
 
 
 @pytest.mark.parametrize("pose", entries("pose"))
-def test_every_pose_is_valid_for_the_automatic_rig(pose):
+def test_every_pose_is_valid_for_its_rig(pose):
     from skelbench.rig import two_bone_rig
 
-    p = Pose.from_spec(two_bone_rig(ellipsoid(20, 11).V), to_dict(compose([f"pose={pose}"]).pose))
-    assert p.rotations.shape == (2, 3, 3)
+    rig = build_figure(None, kind="builtin", name="armadillo") if pose.startswith("armadillo") else \
+        two_bone_rig(ellipsoid(20, 11).V)
+    p = Pose.from_spec(rig, to_dict(compose([f"pose={pose}"]).pose))
+    assert p.rotations.shape == (rig.n_bones, 3, 3)
+
+
+@pytest.mark.parametrize("dss", entries("dss"))
+def test_every_dss_entry_composes(dss):
+    cfg = compose([f"dss={dss}"])
+    assert cfg.dss.enabled == (dss == "on")
 
 
 @pytest.mark.parametrize("method", entries("method"))

@@ -89,3 +89,40 @@ def test_deforming_the_dss_follows_the_dense_deformation():
     # measured: encoding error 2.6e-4 / 7.4e-5 (Hausdorff / RMS of the diagonal); after the bend the DSS
     # and the dense result differ by 1.0e-2 / 1.9e-3 (the coarse skeleton bends differently); margin 2x
     assert r < 4e-3 and h < 2e-2, (h, r, err)
+
+
+@requires_data
+def test_armadillo_346k_is_the_loop_stand_in_or_the_verified_stanford_file(tmp_path, monkeypatch):
+    import shutil
+
+    from skelbench import DataError, data
+    from skelbench.shapes import armadillo_346k
+
+    # a data folder holding a file named like the Stanford original but with other content: refused by hash
+    for e in ("armadillo",):
+        shutil.copy(data.fetch(e), tmp_path / data.REGISTRY[e].filename)
+    (tmp_path / data.REGISTRY["armadillo_stanford"].filename).write_bytes(b"not the Stanford file")
+    monkeypatch.setenv("SKELBENCH_DATA_DIR", str(tmp_path))
+    with pytest.raises(DataError, match="expected"):
+        armadillo_346k()
+    (tmp_path / data.REGISTRY["armadillo_stanford"].filename).unlink()
+    assert armadillo_346k().n_faces == 345928  # without it: one Loop step of the libigl Armadillo
+
+
+def test_dss_is_one_override_on_any_shape(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = Path(sys.executable).parent / "skelbench"
+    r = subprocess.run([str(exe), "shape=ellipsoid", "dss=on", "dss.target_faces=1000", "dss.levels=2",
+                        "method=variational_evolved", f"results_dir={tmp_path / 'r'}", f"hydra.run.dir={tmp_path / 'o'}"],
+                       capture_output=True, text=True, env=os.environ.copy(), timeout=300)
+    assert r.returncode == 0, r.stderr
+    row = json.loads((tmp_path / "o" / "row.json").read_text())
+    assert row["dss"] is True and row["dss_control_faces"] == 1000 and row["dss_fine_faces"] == 16000
+    assert row["triangles"] == 1000  # the method (and evolution 9) ran on the control mesh
+    assert row["dss_hausdorff_rel"] < 0.01 and row["evolution_iterations"] >= 1
+    assert (tmp_path / "r" / "meshes" / f"{row['key']}_fine.ply").exists()

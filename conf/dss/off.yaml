@@ -1,0 +1,2 @@
+# Deform the mesh itself.
+enabled: false
