@@ -13,6 +13,7 @@ the contract tests (tests/test_methods.py) pick it up automatically.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -51,7 +52,7 @@ class Setup:
         return self.skeleton_lbs @ stack_transforms(R, t)
 
 
-class Method:
+class Method(ABC):
     """Base class of the plugins (the protocol with a default ``deform_verbose``).
 
     ``rest_tolerance``: how far (max |Δx| / bbox diagonal) the identity pose may leave the rest
@@ -62,11 +63,13 @@ class Method:
     name = "method"
     rest_tolerance = 1e-9
 
-    def precompute(self, setup: Setup):  # pragma: no cover - the protocol
-        raise NotImplementedError
+    @abstractmethod
+    def precompute(self, setup: Setup):
+        """Everything that does not depend on the pose (timed as ``t_precompute_s``)."""
 
-    def deform(self, state, pose: Pose) -> np.ndarray:  # pragma: no cover - the protocol
-        raise NotImplementedError
+    @abstractmethod
+    def deform(self, state, pose: Pose) -> np.ndarray:
+        """The deformed mesh vertices (n, 3) float64 for ``pose``; must not modify its inputs."""
 
     def deform_verbose(self, state, pose: Pose) -> tuple[np.ndarray, dict]:
         """``(V, info)``; methods with more to say (evolution history, timings) override it."""
