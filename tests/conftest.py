@@ -48,3 +48,19 @@ def have_data() -> bool:
 requires_data = pytest.mark.skipif(
     not have_data(), reason="the registry meshes are not in $SKELBENCH_DATA_DIR (CI points it at shared/meshes)"
 )
+
+
+@pytest.fixture(scope="session")
+def small_setup():
+    """The 800-vertex ellipsoid with its skeleton, the two-bone figure and logistic weights."""
+    from skelbench import extract_skeleton
+    from skelbench.method import Setup
+    from skelbench.rig import two_bone_rig
+    from skelbench.shapes import ellipsoid
+    from skelbench.skinning import setup_weights
+
+    m = ellipsoid(40, 21)
+    skel = extract_skeleton(m)
+    rig = two_bone_rig(m.V)
+    W_mesh, W_skel = setup_weights(m.V, m.F, skel.centers, rig, kind="logistic", width=0.5)
+    return Setup(m, skel, rig, W_mesh, W_skel)

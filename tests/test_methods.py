@@ -6,11 +6,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from skelbench import extract_skeleton
-from skelbench.method import Method, Setup
-from skelbench.rig import Pose, two_bone_rig
-from skelbench.shapes import ellipsoid
-from skelbench.skinning import setup_weights
+from skelbench.method import Method
+from skelbench.rig import Pose
 
 METHODS = sorted(p.stem for p in (ROOT / "conf" / "method").glob("*.yaml"))
 
@@ -24,12 +21,8 @@ def compose(overrides):
 
 
 @pytest.fixture(scope="module")
-def setup():
-    m = ellipsoid(40, 21)
-    skel = extract_skeleton(m)
-    rig = two_bone_rig(m.V)
-    W_mesh, W_skel = setup_weights(m.V, m.F, skel.centers, rig, kind="logistic", width=0.5)
-    return Setup(m, skel, rig, W_mesh, W_skel)
+def setup(small_setup):
+    return small_setup
 
 
 def method(name) -> Method:

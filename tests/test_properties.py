@@ -7,25 +7,18 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from skelbench import extract_skeleton
 from skelbench.mesh import bbox_diagonal
 from skelbench.metrics import (detail_error, epsilon_stats, self_intersections, thickness_error, union_f,
                                volume_change)
-from skelbench.method import Setup
-from skelbench.rig import Pose, axis_angle, two_bone_rig
-from skelbench.shapes import ellipsoid
-from skelbench.skinning import setup_weights
+from skelbench.rig import Pose, axis_angle
 
 SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
 @pytest.fixture(scope="module")
-def world():
-    m = ellipsoid(40, 21)
-    sk = extract_skeleton(m)
-    rig = two_bone_rig(m.V)
-    Wm, Ws = setup_weights(m.V, m.F, sk.centers, rig, kind="logistic", width=0.5)
-    setup = Setup(m, sk, rig, Wm, Ws)
+def world(small_setup):
+    setup = small_setup
+    m, sk, rig = setup.mesh, setup.skel, setup.rig
     pose = Pose.from_spec(rig, {"bones": {"right": {"axis": [0, 1, 0], "angle_deg": 35}}})
     from methods.ssd import SSD
 
