@@ -10,7 +10,7 @@ Compiled on first use and cached on disk (``cache=True``).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True, fastmath=False)
@@ -132,3 +132,100 @@ def best_pole_kernel(X, N, tets, centers, radius, tet_ok, deepest, best_key, bes
                 if key > best_key[i]:
                     best_key[i] = key
                     best_tet[i] = t
+
+
+# ---------------------------------------------------------------------------- union of balls (eq. 6)
+@njit(cache=True)
+def _build_ball_tree(C, R, leaf):
+    """A binary tree over balls: median splits along the widest axis of the centres.
+
+    Returns (order, node_lo, node_hi, node_cmin, node_cmax, node_rmax, node_left, node_right) with
+    leaves holding ``order[lo:hi]``; ``cmin/cmax`` bound the centres, ``rmax`` the radii.
+    """
+    n = C.shape[0]
+    order = np.arange(n)
+    cap = 2 * (n // leaf + 1) * 2
+    lo_ = np.empty(cap, np.int64)
+    hi_ = np.empty(cap, np.int64)
+    cmin = np.empty((cap, 3))
+    cmax = np.empty((cap, 3))
+    rmax = np.empty(cap)
+    left = np.full(cap, -1, np.int64)
+    right = np.full(cap, -1, np.int64)
+    stack = np.empty(cap, np.int64)
+    lo_[0], hi_[0] = 0, n
+    count, top = 1, 0
+    stack[0] = 0
+    top = 1
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        a, b = lo_[node], hi_[node]
+        idx = order[a:b]
+        for k in range(3):
+            cmin[node, k] = C[idx, k].min()
+            cmax[node, k] = C[idx, k].max()
+        rmax[node] = R[idx].max()
+        if b - a <= leaf:
+            continue
+        ext = cmax[node] - cmin[node]
+        ax = 0 if ext[0] >= ext[1] and ext[0] >= ext[2] else (1 if ext[1] >= ext[2] else 2)
+        sub = np.argsort(C[idx, ax])
+        order[a:b] = idx[sub]
+        m = (a + b) // 2
+        l, r = count, count + 1
+        count += 2
+        lo_[l], hi_[l], lo_[r], hi_[r] = a, m, m, b
+        left[node], right[node] = l, r
+        stack[top] = l
+        stack[top + 1] = r
+        top += 2
+    return order, lo_[:count], hi_[:count], cmin[:count], cmax[:count], rmax[:count], left[:count], right[:count]
+
+
+@njit(cache=True, inline="always")
+def _box_dist(z0, z1, z2, mn, mx):
+    d0 = max(mn[0] - z0, 0.0, z0 - mx[0])
+    d1 = max(mn[1] - z1, 0.0, z1 - mx[1])
+    d2 = max(mn[2] - z2, 0.0, z2 - mx[2])
+    return np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+
+
+@njit(cache=True, parallel=True)
+def union_f_kernel(Z, C, R, order, lo_, hi_, cmin, cmax, rmax, left, right, init, init_arg, f, arg):
+    """Exact ``min_j |z − c_j| − R_j`` by depth-first branch and bound: a node is skipped when
+    ``dist(z, box of its centres) − max radius ≥`` the best value so far (no ball in it can do better)."""
+    for q in prange(Z.shape[0]):
+        z0, z1, z2 = Z[q, 0], Z[q, 1], Z[q, 2]
+        best = init[q]
+        barg = init_arg[q]
+        stack = np.empty(128, np.int64)
+        stack[0] = 0
+        top = 1
+        while top > 0:
+            top -= 1
+            node = stack[top]
+            if _box_dist(z0, z1, z2, cmin[node], cmax[node]) - rmax[node] >= best:
+                continue
+            if left[node] < 0:
+                for t in range(lo_[node], hi_[node]):
+                    j = order[t]
+                    dx, dy, dz = z0 - C[j, 0], z1 - C[j, 1], z2 - C[j, 2]
+                    v = np.sqrt(dx * dx + dy * dy + dz * dz) - R[j]
+                    if v < best:
+                        best = v
+                        barg = j
+                continue
+            l, r = left[node], right[node]
+            # visit the nearer child first (pushed last)
+            dl = _box_dist(z0, z1, z2, cmin[l], cmax[l]) - rmax[l]
+            dr = _box_dist(z0, z1, z2, cmin[r], cmax[r]) - rmax[r]
+            if dl < dr:
+                stack[top] = r
+                stack[top + 1] = l
+            else:
+                stack[top] = l
+                stack[top + 1] = r
+            top += 2
+        f[q] = best
+        arg[q] = barg

@@ -52,7 +52,7 @@ def _bucket_edges(r: np.ndarray, ratio: float) -> np.ndarray:
     return rmax / ratio ** np.arange(k + 1)
 
 
-def union_f(points, centers, radii, *, ratio: float = 1.5, k0: int = 8, return_index: bool = False):
+def union_f(points, centers, radii, *, kernel: str = "numba", return_index: bool = False):
     """The union-of-balls function of eq. (6), computed exactly.
 
     ``f(z) = min_j (|z − c_j| − R_j)``: negative inside the union of the balls ``B(c_j, R_j)``,
@@ -62,6 +62,8 @@ def union_f(points, centers, radii, *, ratio: float = 1.5, k0: int = 8, return_i
     ----------
     points : (q, 3) float64 query points z.
     centers : (n, 3) float64 ball centres; radii : (n,) float64 ≥ 0.
+    kernel : ``"numba"`` (default: branch and bound over a tree of the balls, :mod:`skelbench.kernels`)
+        or ``"numpy"`` (radius-bucketed kd-trees, the reference); both exact, tested equal.
 
     Returns
     -------
@@ -70,6 +72,42 @@ def union_f(points, centers, radii, *, ratio: float = 1.5, k0: int = 8, return_i
 
     Notes
     -----
+    A tree node is skipped when the distance from z to the box of its centres minus its largest
+    radius is not below the best value found: no ball in it can be closer.  Queries run in the
+    tree's spatial order (for the mesh vertices: the order of their own balls, which also give
+    the first bound), in parallel.
+    """
+    if kernel == "numpy":
+        return _union_f_buckets(points, centers, radii, return_index=return_index)
+    if kernel != "numba":
+        raise SkelbenchError(f"unknown union_f kernel {kernel!r}; use 'numba' or 'numpy'")
+    from .kernels import _build_ball_tree, union_f_kernel
+
+    Z = _points("points", points)
+    c, r = _balls(centers, radii)
+    q = len(Z)
+    if q == 0:
+        return (np.zeros(0), np.zeros(0, np.int64)) if return_index else np.zeros(0)
+    tree = _build_ball_tree(c, r, 16)
+    if q == len(c):  # the mesh vertices: ball i bounds point i, and the balls' order is spatial
+        init, init_arg = np.linalg.norm(Z - c, axis=1) - r, np.arange(q)
+        rank = np.empty(len(c), np.int64)
+        rank[tree[0]] = np.arange(len(c))
+        order = np.argsort(rank, kind="stable")
+    else:
+        init, init_arg = np.full(q, np.inf), np.zeros(q, np.int64)
+        cell = np.floor((Z - Z.min(0)) / (np.ptp(Z, axis=0).max() / 32 + 1e-300)).astype(np.int64)
+        order = np.argsort((cell[:, 0] * 33 + cell[:, 1]) * 33 + cell[:, 2], kind="stable")
+    f, arg = np.empty(q), np.empty(q, np.int64)
+    union_f_kernel(np.ascontiguousarray(Z[order]), c, r, *tree, init[order], init_arg[order], f, arg)
+    out, out_arg = np.empty(q), np.empty(q, np.int64)
+    out[order], out_arg[order] = f, arg
+    return (out, out_arg) if return_index else out
+
+
+def _union_f_buckets(points, centers, radii, *, ratio: float = 1.5, k0: int = 8, return_index: bool = False):
+    """The numpy reference of :func:`union_f`.
+
     The balls are split into buckets of radius ``(r_b/ratio, r_b]``; in bucket ``b`` the ``K``
     nearest centres of ``z`` are searched, and every other centre of the bucket is at least
     ``d_K`` away, so its value is ``≥ d_K − r_b``.  ``K`` doubles for the points where that bound

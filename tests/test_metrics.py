@@ -14,13 +14,19 @@ def brute_f(Z, C, R):
     return (np.linalg.norm(Z[:, None] - C[None], axis=2) - R[None]).min(axis=1)
 
 
+@pytest.mark.parametrize("kernel", ["numba", "numpy"])
 @pytest.mark.parametrize("seed", range(4))
-def test_union_f_equals_brute_force(seed):
+def test_union_f_equals_brute_force(seed, kernel):
     rng = np.random.default_rng(seed)
     C = rng.normal(size=(1500, 3))
     R = rng.exponential(0.3, 1500) * (rng.random(1500) > 0.1)  # 10% zero radii
     Z = rng.normal(size=(800, 3)) * 2.0
-    np.testing.assert_array_equal(union_f(Z, C, R), brute_f(Z, C, R))
+    f, j = union_f(Z, C, R, kernel=kernel, return_index=True)
+    np.testing.assert_array_equal(f, brute_f(Z, C, R))
+    np.testing.assert_array_equal(np.linalg.norm(Z - C[j], axis=1) - R[j], f)  # the index attains it
+    # as many query points as balls: the point-i-to-ball-i bound path
+    Z2 = rng.normal(size=(1500, 3))
+    np.testing.assert_array_equal(union_f(Z2, C, R, kernel=kernel), brute_f(Z2, C, R))
 
 
 def test_union_f_equals_brute_force_on_a_skeleton(fig13, fig13_skel):
