@@ -1,0 +1,174 @@
+"""The benchmark suite: every stage against its limit kernel, measured in the same run.
+
+    make bench                                  # = python -m benchmarks: Fig. 13 ellipsoid and the 346K Armadillo
+    python -m benchmarks --quick                # the Fig. 12 ellipsoid, few repeats (CI)
+
+Prints a table and writes ``reports/benchmarks/latest.json``: a list of records with ``stage``,
+``mesh``, ``triangles``, ``median_s``, ``peak_mb`` (peak of the Python/numpy heap during the stage,
+tracemalloc), ``baseline``, ``baseline_s``, ``ratio`` (median_s / baseline_s) and ``threads`` (the
+thread counts in force).  Baselines:
+skeleton → a bare ``scipy.spatial.Delaunay`` of the same points; factorisation → a bare cholespy
+factor of the same matrix; per-pose deform → one bare 3-RHS solve of the same factor (variational)
+or one LBS matrix product (the skinning-type methods); evolution iteration → one solve plus the
+kd-tree build and radius query of eq. (10); metrics → one 1-NN kd-tree query of the points on the
+centres; DSS decode → one sparse product with the subdivision matrix.  Not a test: nothing here
+asserts on time.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import Delaunay, cKDTree
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def measure(fn, repeats: int) -> tuple[float, float]:
+    """Median seconds over ``repeats`` runs after one untimed warm-up (compiled kernels, caches),
+    and the peak heap (MB) of one more traced run."""
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    tracemalloc.start()
+    fn()
+    peak = tracemalloc.get_traced_memory()[1] / 2**20
+    tracemalloc.stop()
+    return statistics.median(ts), peak
+
+
+def suite(name: str, mesh, rig, pose, weights: dict, repeats: int, dss_faces: int, dss_levels: int,
+          homotopy: bool = True) -> list[dict]:
+    import cholespy
+
+    from methods.blending import Blending
+    from methods.dqs import DQS
+    from methods.envelope import Envelope
+    from methods.homotopy import Homotopy
+    from methods.ssd import SSD
+    from methods.variational import Variational
+    from skelbench import extract_skeleton
+    from skelbench.dss import encode
+    from skelbench.evolution import antigradient, paper_argmin
+    from skelbench.laplacian import stitch_matrix
+    from skelbench.method import Setup
+    from skelbench.metrics import epsilon_stats, self_intersections
+    from skelbench.reconstruction import precompute
+    from skelbench.rig import forward_kinematics
+    from skelbench.skinning import lbs_matrix, setup_weights, stack_transforms
+
+    out = []
+
+    def rec(stage, fn, baseline, base_fn, reps=repeats):
+        t, peak = measure(fn, reps)
+        tb, _ = measure(base_fn, reps)
+        out.append({"stage": stage, "mesh": name, "triangles": int(mesh.n_faces), "median_s": t, "peak_mb": peak,
+                    "baseline": baseline, "baseline_s": tb, "ratio": t / tb if tb > 0 else None})
+
+    skel_reps = max(1, min(repeats, 3))
+    rec("skeleton", lambda: extract_skeleton(mesh, cache=False, progress=False), "bare Delaunay",
+        lambda: Delaunay(mesh.V), skel_reps)
+    skel = extract_skeleton(mesh, progress=False)
+    A = stitch_matrix(mesh.V, mesh.F).tocoo()
+    rec("factorisation", lambda: precompute(mesh, skel), "bare cholespy factor",
+        lambda: cholespy.CholeskySolverD(A.shape[0], A.row.astype(np.int32), A.col.astype(np.int32), A.data,
+                                         cholespy.MatrixType.COO))
+    Wm, Ws = setup_weights(mesh.V, mesh.F, skel.centers, rig, **weights)
+    setup = Setup(mesh, skel, rig, Wm, Ws)
+    pre = precompute(mesh, skel)
+    Y = np.ascontiguousarray(np.random.default_rng(0).normal(size=(mesh.n_vertices, 3)))
+    R, t = forward_kinematics(rig, pose)
+    M = lbs_matrix(mesh.V, Wm)
+    T = stack_transforms(R, t)
+    for m in (Variational(), SSD(), DQS(), Blending(), Envelope()) + ((Homotopy(),) if homotopy else ()):
+        st = m.precompute(setup)
+        def deform(m=m, st=st):
+            return m.deform(st, pose)
+
+        if m.name == "variational":
+            rec("deform/variational", deform, "3-RHS solve", lambda: pre.factor.solve(Y))
+        else:
+            rec(f"deform/{m.name}", deform, "LBS matrix product", lambda: M @ T, 1 if m.name == "homotopy" else repeats)
+    Sd = setup.deformed_skeleton(pose)
+    X = Variational().deform(Variational().precompute(setup), pose)
+    rad = skel.radii
+
+    def iteration():
+        return X + pre.factor.solve(antigradient(X, Sd, rad, paper_argmin(X, Sd, rad)))
+
+    def limit():
+        pre.factor.solve(Y)
+        cKDTree(X).query_ball_point(X, rad, return_sorted=False, workers=-1)
+
+    rec("evolution iteration", iteration, "solve + kd-tree radius query", limit)
+    rec("metrics (exact eps + self-intersections)",
+        lambda: (epsilon_stats(X, Sd, rad), self_intersections(X, mesh.F)), "1-NN kd-tree query",
+        lambda: cKDTree(Sd).query(X, k=1, workers=-1))
+    dss = encode(mesh, target_faces=dss_faces, levels=dss_levels)
+    C = dss.control.V
+    rec("DSS encode", lambda: encode(mesh, target_faces=dss_faces, levels=dss_levels), "DSS subdivision product",
+        lambda: dss.S @ C, 1)
+    rec("DSS decode", lambda: dss.decode(C), "DSS subdivision product", lambda: dss.S @ C)
+    return out
+
+
+def threads() -> dict:
+    """The thread counts the numbers were measured with."""
+    import os
+
+    import numba
+
+    info = {"cpu_count": os.cpu_count(), "numba_threads": numba.get_num_threads()}
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        info[var] = os.environ.get(var)
+    return info
+
+
+def main(argv=None) -> list[dict]:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="the Fig. 12 ellipsoid, one repeat (CI)")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--out", default=str(ROOT / "reports" / "benchmarks" / "latest.json"))
+    a = ap.parse_args(argv)
+    from skelbench.cases import fig12, fig13
+
+    cases = [fig12()] if a.quick else [fig13()]
+    rows = []
+    for c in cases:
+        rows += suite(f"ellipsoid {c.mesh.n_faces // 1000}.{(c.mesh.n_faces % 1000) // 100}K", c.mesh, c.rig, c.pose,
+                      c.weights, 1 if a.quick else a.repeats, 600 if a.quick else 1200, 2)
+    if not a.quick:
+        from omegaconf import OmegaConf
+
+        from skelbench.rig import Pose, build_figure
+        from skelbench.shapes import armadillo_346k
+
+        arm = armadillo_346k()
+        rig = build_figure(arm.V, kind="builtin", name="armadillo")
+        pose = Pose.from_spec(rig, OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "pose" / "armadillo_kick.yaml")))
+        # the homotopy's 20 eq. (10) neighbour searches per pose take minutes at 173K vertices: left out here
+        rows += suite("armadillo 346K", arm, rig, pose, {"kind": "heat"}, 3, 5200, 3, homotopy=False)
+    print(f"{'stage':42s} {'mesh':16s} {'tri':>7s} {'median s':>10s} {'peak MB':>8s} {'ratio':>7s}  baseline")
+    for r in rows:
+        print(f"{r['stage']:42s} {r['mesh']:16s} {r['triangles']:7d} {r['median_s']:10.4f} {r['peak_mb']:8.1f} "
+              f"{r['ratio']:7.2f}  {r['baseline']} ({r['baseline_s']:.4f} s)")
+    from skelbench.atomic import write_text_atomic
+
+    th = threads()
+    for r in rows:
+        r.update(threads=th, quick=a.quick)
+    write_text_atomic(a.out, json.dumps(rows, indent=1))
+    print(f"written: {a.out}")
+    return rows
+
+
+if __name__ == "__main__":
+    main()
