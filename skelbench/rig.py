@@ -375,13 +375,13 @@ def point_segment_distance(P: np.ndarray, A: np.ndarray, B: np.ndarray) -> tuple
 def check_rig(mesh, rig: Rig, W: np.ndarray | None = None, *, samples: int = 9) -> None:
     """Refuse a stick figure that does not belong to the mesh; warn about bones that move nothing.
 
-    A bone none of whose ``samples`` points is inside the mesh (winding number > ½) is a
+    A bone none of whose ``samples`` interior points is inside the mesh (winding number > ½) is a
     :class:`RigError` (another model's figure, or other coordinates); a bone partly outside, or
     with no vertex of weight ≥ 1e-3 in ``W`` (n, B), is logged as a warning.
     """
     import igl
 
-    u = np.linspace(0.0, 1.0, samples)
+    u = np.linspace(0.0, 1.0, samples + 2)[1:-1]  # interior points: end joints may sit on the surface
     P = (rig.heads[:, None, :] * (1 - u)[None, :, None] + rig.tails[:, None, :] * u[None, :, None]).reshape(-1, 3)
     inside = (igl.fast_winding_number(mesh.V, mesh.F, np.ascontiguousarray(P)) > 0.5).reshape(rig.n_bones, samples)
     out = np.flatnonzero(~inside.any(axis=1))
