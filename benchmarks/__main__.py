@@ -146,14 +146,12 @@ def main(argv=None) -> list[dict]:
         rows += suite(f"ellipsoid {c.mesh.n_faces // 1000}.{(c.mesh.n_faces % 1000) // 100}K", c.mesh, c.rig, c.pose,
                       c.weights, 1 if a.quick else a.repeats, 600 if a.quick else 1200, 2)
     if not a.quick:
-        from omegaconf import OmegaConf
-
-        from skelbench.rig import Pose, build_figure
+        from skelbench.rig import build_figure, load_pose
         from skelbench.shapes import armadillo_346k
 
         arm = armadillo_346k()
         rig = build_figure(arm.V, kind="builtin", name="armadillo")
-        pose = Pose.from_spec(rig, OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "pose" / "armadillo_kick.yaml")))
+        pose = load_pose(ROOT / "conf" / "pose" / "armadillo_kick.yaml", rig)
         # the homotopy's 20 eq. (10) neighbour searches per pose take minutes at 173K vertices: left out here
         rows += suite("armadillo 346K", arm, rig, pose, {"kind": "heat"}, 3, 5200, 3, homotopy=False)
     print(f"{'stage':42s} {'mesh':16s} {'tri':>7s} {'median s':>10s} {'peak MB':>8s} {'ratio':>7s}  baseline")

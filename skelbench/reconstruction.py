@@ -99,15 +99,6 @@ def triangle_maps(S0: np.ndarray, Sd: np.ndarray, F: np.ndarray, *, min_edge: fl
     return M, ~ok
 
 
-def fragments(X: np.ndarray, S0: np.ndarray, Sd: np.ndarray, R: np.ndarray, F: np.ndarray, M: np.ndarray,
-              N0: np.ndarray) -> np.ndarray:
-    """Fragment vertices ``x^F_{c,T}`` of eq. (3), shape (m, 3 corners, 3).
-
-    ``N0`` (n, 3) are the unit radial directions ``(x − s)/R`` (the mesh normal where R = 0).
-    """
-    return _fragments(Sd[F], R[F][..., None], N0[F], M)
-
-
 def _batched_matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``A @ B`` for stacks of 3×3 matrices (m, 3, 3), as three broadcast multiply-adds
     (numpy's batched matmul of tiny matrices is several times slower)."""
@@ -115,6 +106,8 @@ def _batched_matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 def _fragments(SdF: np.ndarray, RF: np.ndarray, D: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """Fragment vertices ``x^F_{c,T} = s^d_c + R_c M_T d_c / |M_T d_c|`` of eq. (3), (m, 3 corners, 3),
+    from the corners' deformed skeletal vertices, radii (m, 3, 1) and radial directions (m, 3, 3)."""
     nd = _batched_matmul(D, M.transpose(0, 2, 1))  # row c: M_T applied to corner c's direction
     norm = np.sqrt(np.einsum("mca,mca->mc", nd, nd))[..., None]
     nd = np.divide(nd, norm, out=D.copy(), where=norm > 0)
@@ -140,11 +133,6 @@ def stitch_operator(F: np.ndarray, cot: np.ndarray, n: int) -> sp.csr_matrix:
         vals += [w1 + w2 + 1.0 / Ni[i], -w1, -w2]
     G = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, 3 * m))
     return G.tocsr()
-
-
-def stitch_rhs(XF: np.ndarray, F: np.ndarray, cot: np.ndarray, n: int) -> np.ndarray:
-    """``ỹ`` of eq. (5) from the fragments (m, 3, 3), shape (n, 3)."""
-    return stitch_operator(F, cot, n) @ XF.reshape(-1, 3)
 
 
 @dataclass(frozen=True, eq=False)

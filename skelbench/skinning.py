@@ -169,11 +169,6 @@ def stack_transforms(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.concatenate([np.transpose(R, (0, 2, 1)), t[:, None, :]], axis=1).reshape(-1, 3)
 
 
-def lbs_jacobians(W, R) -> np.ndarray:
-    """The SSD Jacobian ``Σ_b W_ib R_b`` per point, (n, 3, 3)."""
-    return (np.asarray(W, float) @ R.reshape(len(R), 9)).reshape(-1, 3, 3)
-
-
 def setup_weights(V, F, S, rig: Rig, kind: str = "logistic", **params) -> tuple[np.ndarray, np.ndarray]:
     """Weights at the mesh vertices V and at the skeletal vertices S, ``(W_mesh, W_skel)``.
 

@@ -21,15 +21,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from omegaconf import OmegaConf  # noqa: E402
-
 from skelbench import epsilon, extract_skeleton  # noqa: E402
 from skelbench.atomic import write_text_atomic  # noqa: E402
 from skelbench.dss import encode, encoding_error, surface_distance  # noqa: E402
 from skelbench.mesh import Mesh  # noqa: E402
 from skelbench.method import Setup  # noqa: E402
 from skelbench.reconstruction import precompute, reconstruct  # noqa: E402
-from skelbench.rig import Pose, build_figure, check_rig  # noqa: E402
+from skelbench.rig import build_figure, check_rig, load_pose  # noqa: E402
 from skelbench.shapes import armadillo_346k  # noqa: E402
 from skelbench.skinning import setup_weights  # noqa: E402
 
@@ -65,7 +63,7 @@ def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     dense = armadillo_346k()
     rig = build_figure(dense.V, kind="builtin", name="armadillo")
-    poses = {p: Pose.from_spec(rig, OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "pose" / f"{p}.yaml")))
+    poses = {p: load_pose(ROOT / "conf" / "pose" / f"{p}.yaml", rig)
              for p in POSES}
     print(f"dense: {dense.n_faces} triangles")
     D = pipeline(dense, rig, poses)
