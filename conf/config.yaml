@@ -2,6 +2,7 @@
 #   skelbench                                   one run: the paper's method on the Fig. 13 case
 #   skelbench method=ssd pose=bend45            overrides
 #   skelbench -m method=variational,ssd,dqs     a sweep (rows -> results_dir, report at the end)
+#   skelbench skeleton_deformer=arap            the ARAP skeleton deformer instead of SSD
 #   skelbench -m experiment=fig13               the Fig. 13 study -> reports/fig13/
 #   skelbench task=skeleton shape=armadillo     only the skeleton, its eps and timings
 #   skelbench --cfg job                         print the composed config
@@ -11,6 +12,7 @@ defaults:
   - rig: auto
   - pose: bend30
   - method: variational
+  - skeleton_deformer: ssd   # how the figure moves the skeletal mesh: ssd (the paper) | arap
   - dss: "off"            # "on": deform a displaced subdivision surface (conf/dss/on.yaml)
   - _self_
   - optional experiment: null   # last: an experiment overrides the root keys (results_dir, report)

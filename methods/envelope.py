@@ -45,7 +45,7 @@ class Envelope(Method):
     name = "envelope"
 
     def precompute(self, setup: Setup):
-        setup.skeleton_lbs  # noqa: B018 - built once here
+        setup.skeleton_state  # noqa: B018 - built once here
         return envelope_state(setup)
 
     def deform(self, state, pose: Pose) -> np.ndarray:

@@ -40,7 +40,7 @@ class Homotopy(Method):
         self.levels, self.steps, self.blend, self.tau, self.fairing = int(levels), int(steps), float(blend), float(tau), float(fairing)
 
     def precompute(self, setup: Setup):
-        setup.skeleton_lbs  # noqa: B018
+        setup.skeleton_state  # noqa: B018
         st = envelope_state(setup)
         A = vertex_adjacency(setup.mesh.F, setup.mesh.n_vertices)
         deg = np.asarray(A.sum(axis=1)).ravel()

@@ -29,7 +29,7 @@ class Variational(Method):
         self.candidates, self.backend, self.kernel, self.record = candidates, backend, kernel, bool(record)
 
     def precompute(self, setup: Setup):
-        setup.skeleton_lbs  # noqa: B018 - build the skeletal LBS matrix here, not in the first pose
+        setup.skeleton_state  # noqa: B018 - the skeleton deformer's precompute here, not in the first pose
         pre = precompute(setup.mesh, setup.skel, backend=self.backend)
         reconstruct(pre, setup.skel.centers, kernel=self.kernel)  # load the compiled kernel now, not in the first pose
         return {"setup": setup, "pre": pre}

@@ -40,6 +40,7 @@ from .metrics import epsilon_stats, self_intersection_pairs, self_intersection_r
 from .rig import Pose, build_figure, check_rig
 from .run import deform_and_measure
 from .skeleton import extract_skeleton
+from .skeleton_deformer import SSD, SkeletonDeformer
 from .skinning import setup_weights
 
 log = logging.getLogger("skelbench")
@@ -80,6 +81,21 @@ def build_shape(cfg: DictConfig) -> Mesh:
     return mesh
 
 
+def build_skeleton_deformer(cfg: DictConfig) -> SkeletonDeformer:
+    """Instantiate ``cfg.skeleton_deformer`` (default the paper's SSD when the config has none)."""
+    node = cfg.get("skeleton_deformer")
+    if node is None:
+        return SSD()
+    d = _instantiate(node, "skeleton_deformer")
+    if not isinstance(d, SkeletonDeformer):
+        raise ConfigError(f"skeleton_deformer target {node._target_} is not a skelbench.skeleton_deformer.SkeletonDeformer")
+    return d
+
+
+def _deformer_tag(names: dict) -> str:
+    return "" if names["skeleton_deformer"] == "ssd" else f" [{names['skeleton_deformer']} skeleton]"
+
+
 def build_method(cfg: DictConfig) -> Method:
     """Instantiate ``cfg.method`` into a :class:`~skelbench.method.Method`."""
     m = _instantiate(cfg.method, "method")
@@ -104,8 +120,8 @@ def _skeleton(cfg: DictConfig, mesh: Mesh):
 
 def _spec(cfg: DictConfig) -> dict:
     """Everything that determines a job's result (the key of its row)."""
-    keys = ("shape", "skeleton", "rig", "pose", "method")
-    spec = {k: OmegaConf.to_container(cfg[k], resolve=True) for k in keys}
+    keys = ("shape", "skeleton", "rig", "pose", "method", "skeleton_deformer")
+    spec = {k: OmegaConf.to_container(cfg[k], resolve=True) for k in keys if cfg.get(k) is not None}
     dss = cfg.get("dss")
     if dss is not None and dss.get("enabled"):
         spec["dss"] = OmegaConf.to_container(dss, resolve=True)
@@ -176,11 +192,12 @@ def run_deform(cfg: DictConfig) -> dict:
     spec = _spec(cfg)
     key = records.job_key(spec)
     names = {"method": choice("method", "method"), "shape": choice("shape", "shape"),
-             "pose": choice("pose", "pose"), "rig": choice("rig", "rig")}
+             "pose": choice("pose", "pose"), "rig": choice("rig", "rig"),
+             "skeleton_deformer": choice("skeleton_deformer", "ssd")}
     results_dir = Path(cfg.results_dir)
     done = records.finished(results_dir, key)
     if done is not None:
-        print(f"{names['method']:>20s} on {names['shape']} / {names['pose']}: done before (key {key}), skipped")
+        print(f"{names['method']:>20s} on {names['shape']} / {names['pose']}{_deformer_tag(names)}: done before (key {key}), skipped")
         _copy_row(done)
         return done
     base = {**names, "key": key, "params": json.dumps(spec["method"], sort_keys=True), **records.provenance()}
@@ -206,7 +223,7 @@ def run_deform(cfg: DictConfig) -> dict:
         pose = Pose.from_spec(rig, OmegaConf.to_container(cfg.pose, resolve=True))
         method = build_method(cfg)
         _inject_fault(names["method"], "run")
-        setup = Setup(mesh, skel, rig, W_mesh, W_skel)
+        setup = Setup(mesh, skel, rig, W_mesh, W_skel, build_skeleton_deformer(cfg))
         out = deform_and_measure(setup, method, pose, rest_pairs=self_intersection_pairs(mesh.V, mesh.F))
         if dss is not None:
             t0 = time.perf_counter()
@@ -239,7 +256,7 @@ def run_deform(cfg: DictConfig) -> dict:
         except OSError as w:
             log.error("could not record the failed row in %s (%s)", results_dir, w)
         raise
-    print(f"{names['method']:>20s} on {names['shape']} / {names['pose']}: eps {row['eps']:.4g}  "
+    print(f"{names['method']:>20s} on {names['shape']} / {names['pose']}{_deformer_tag(names)}: eps {row['eps']:.4g}  "
           f"self-intersections {row['self_intersections']} (new {row['self_intersections_new']})  "
           f"precompute {row['t_precompute_s']:.3f} s  deform {row['t_deform_s']:.3f} s")
     return row
@@ -320,7 +337,7 @@ def _hydra_main(cfg: DictConfig) -> None:
         sys.exit(2 if isinstance(e, SkelbenchError) else 1)
 
 
-GROUPS = ("shape", "skeleton", "rig", "pose", "method", "experiment", "dss")
+GROUPS = ("shape", "skeleton", "rig", "pose", "method", "experiment", "dss", "skeleton_deformer")
 
 
 def check_choices(argv: list[str]) -> None:

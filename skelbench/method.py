@@ -14,15 +14,17 @@ the contract tests (tests/test_methods.py) pick it up automatically.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
+from .errors import SkelbenchError
 from .mesh import Mesh
 from .rig import Pose, Rig, forward_kinematics
 from .skeleton import SkeletalMesh
-from .skinning import lbs_matrix, stack_transforms
+from .skeleton_deformer import SSD, SkeletonDeformer
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,7 +34,9 @@ class Setup:
     Attributes
     ----------
     mesh : the rest mesh M; skel : its skeletal mesh S (same connectivity); rig : the stick figure;
-    W_mesh : (n, B) weights at the mesh vertices; W_skel : (n, B) weights at the skeletal vertices.
+    W_mesh : (n, B) weights at the mesh vertices; W_skel : (n, B) weights at the skeletal vertices;
+    skeleton_deformer : how the figure moves S (:mod:`skelbench.skeleton_deformer`; default the
+    paper's SSD).
     """
 
     mesh: Mesh
@@ -40,16 +44,46 @@ class Setup:
     rig: Rig
     W_mesh: np.ndarray
     W_skel: np.ndarray
+    skeleton_deformer: SkeletonDeformer = field(default_factory=SSD)
+    _last: dict = field(default_factory=dict, repr=False)
+
+    def with_deformer(self, deformer: SkeletonDeformer) -> "Setup":
+        """The same setup with another skeleton deformer (a fresh cache)."""
+        return Setup(self.mesh, self.skel, self.rig, self.W_mesh, self.W_skel, deformer)
 
     @cached_property
-    def skeleton_lbs(self) -> np.ndarray:
-        """libigl's LBS matrix (n, 4B) of the skeletal vertices (built once)."""
-        return lbs_matrix(self.skel.centers, self.W_skel)
+    def skeleton_state(self):
+        """The skeleton deformer's precomputation (built once; its time in ``t_skeleton_precompute_s``)."""
+        t0 = time.perf_counter()
+        state = self.skeleton_deformer.precompute(self)
+        self._last["t_precompute_s"] = time.perf_counter() - t0
+        return state
 
     def deformed_skeleton(self, pose: Pose) -> np.ndarray:
-        """S^d: SSD of the skeletal mesh with weights at ``s_i`` (paper §2; SPEC §2b), (n, 3)."""
-        R, t = forward_kinematics(self.rig, pose)
-        return self.skeleton_lbs @ stack_transforms(R, t)
+        """S^d (n, 3): the skeletal mesh moved by the figure in ``pose`` (paper §2: SSD with weights
+        at ``s_i``, SPEC §2b; or the ARAP deformer).  The last pose's result is kept, so a method
+        and the metrics that both ask for it pay once; a read-only array."""
+        key = (pose.rotations.tobytes(), pose.translation.tobytes())
+        if self._last.get("key") != key:
+            R, t = forward_kinematics(self.rig, pose)
+            state = self.skeleton_state
+            t0 = time.perf_counter()
+            Sd, info = self.skeleton_deformer.deform(state, R, t)
+            Sd = np.asarray(Sd, dtype=np.float64)
+            if Sd.shape != self.skel.centers.shape or not np.isfinite(Sd).all():
+                raise SkelbenchError(f"skeleton deformer {self.skeleton_deformer.name} returned "
+                                     f"{'NaN/Inf' if Sd.shape == self.skel.centers.shape else Sd.shape}")
+            Sd.setflags(write=False)
+            self._last.update(key=key, Sd=Sd, info=info, t_deform_s=time.perf_counter() - t0)
+        return self._last["Sd"]
+
+    def skeleton_report(self) -> dict:
+        """Times and details of the skeleton deformer (precompute, and the last pose)."""
+        out = {"skeleton_deformer": self.skeleton_deformer.name,
+               "t_skeleton_precompute_s": self._last.get("t_precompute_s"),
+               "t_skeleton_deform_s": self._last.get("t_deform_s")}
+        out.update(self._last.get("info", {}))
+        return out
 
 
 class Method(ABC):

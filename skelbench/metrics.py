@@ -252,6 +252,65 @@ def volume_change(V_rest, V_def, F) -> float:
     return (volume(V_def, F) - v0) / v0
 
 
+def _first_fundamental_forms(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Per-face first fundamental forms (m, 2, 2) in the edge basis ``(v1 − v0, v2 − v0)``."""
+    E = np.stack([V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]], axis=1)  # (m, 2, 3)
+    return np.einsum("mid,mjd->mij", E, E)
+
+
+def area_distortion(V_rest, V_def, F) -> float:
+    """Area distortion ``Σ_f |A^d_f − A_f| / Σ_f A_f`` (the area-weighted mean of |A^d/A − 1|).
+
+    Well defined on a skeletal mesh, whose zero-area triangles weigh nothing; 0 for any rigid
+    motion and for any area-preserving (e.g. bending) deformation (paper §5, Appendix A).
+    """
+    V0, V1, F = _pair("area_distortion", V_rest, V_def, F)
+    A0 = 0.5 * np.linalg.norm(np.cross(V0[F[:, 1]] - V0[F[:, 0]], V0[F[:, 2]] - V0[F[:, 0]]), axis=1)
+    A1 = 0.5 * np.linalg.norm(np.cross(V1[F[:, 1]] - V1[F[:, 0]], V1[F[:, 2]] - V1[F[:, 0]]), axis=1)
+    total = A0.sum()
+    if not total > 0:
+        raise SkelbenchError("area_distortion: the rest mesh has zero area")
+    return float(np.abs(A1 - A0).sum() / total)
+
+
+def metric_distortion(V_rest, V_def, F, *, min_area: float = 1e-12) -> float:
+    """First-fundamental-form distortion: the area-weighted mean over faces of ``‖G⁻½ G^d G⁻½ − I‖_F``.
+
+    ``G``, ``G^d`` (2×2) are a face's first fundamental forms at rest and deformed (so the norm
+    is that of the Green strain times 2, ``√((σ₁² − 1)² + (σ₂² − 1)²)`` for the singular values σ
+    of the face's deformation).  0 exactly for isometric (bending) deformations, which the paper's
+    §5 asks of the skeletal mesh.  Faces whose rest area is below ``min_area`` × the mean (a
+    skeletal mesh's degenerate triangles) carry no weight and are skipped.
+    """
+    V0, V1, F = _pair("metric_distortion", V_rest, V_def, F)
+    G0, G1 = _first_fundamental_forms(V0, F), _first_fundamental_forms(V1, F)
+    det0 = G0[:, 0, 0] * G0[:, 1, 1] - G0[:, 0, 1] ** 2
+    A0 = 0.5 * np.sqrt(np.maximum(det0, 0.0))
+    if not A0.sum() > 0:
+        raise SkelbenchError("metric_distortion: the rest mesh has zero area")
+    keep = A0 > min_area * A0.mean()
+    G0, G1, A0 = G0[keep], G1[keep], A0[keep]
+    # S − I = L⁻¹ (G^d − G) L⁻ᵀ with G = L Lᵀ (2×2 Cholesky): the difference first, so a rigid motion gives ~1e-16
+    l11 = np.sqrt(G0[:, 0, 0])
+    l21 = G0[:, 0, 1] / l11
+    l22 = np.sqrt(np.maximum(G0[:, 1, 1] - l21 ** 2, 1e-300))
+    Linv = np.zeros_like(G0)
+    Linv[:, 0, 0], Linv[:, 1, 1], Linv[:, 1, 0] = 1 / l11, 1 / l22, -l21 / (l11 * l22)
+    D = Linv @ (G1 - G0) @ np.transpose(Linv, (0, 2, 1))
+    d = np.linalg.norm(D, axis=(1, 2))
+    return float((A0 * d).sum() / A0.sum())
+
+
+def _pair(what: str, V_rest, V_def, F):
+    V0, V1 = _points("V_rest", V_rest), _points("V_def", V_def)
+    if V0.shape != V1.shape:
+        raise SkelbenchError(f"{what}: rest and deformed vertices differ in shape: {V0.shape} vs {V1.shape}")
+    F = np.asarray(F, dtype=np.int64)
+    if F.ndim != 2 or F.shape[1] != 3 or (F.size and (F.min() < 0 or F.max() >= len(V0))):
+        raise SkelbenchError(f"{what}: faces must be (m, 3) indices into {len(V0)} vertices")
+    return V0, V1, F
+
+
 def _fit_rotations(V0: np.ndarray, V1: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Per-vertex best rotation of the 1-ring edges (the ARAP local step, uniform weights), (n, 3, 3)."""
     E = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)

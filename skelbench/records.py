@@ -22,13 +22,14 @@ from .atomic import write_bytes_atomic, write_text_atomic
 
 #: the columns every row has (in this order first); methods may add more
 COLUMNS = (
-    "method", "shape", "pose", "rig", "status", "error",
+    "method", "skeleton_deformer", "shape", "pose", "rig", "status", "error",
     "vertices", "triangles", "bbox_diagonal",
     "eps", "eps_signed", "eps_mean", "eps_max", "eps_rel",
     "self_intersections", "self_intersections_new", "self_intersections_rest",
-    "thickness_mean", "thickness_max", "volume_change", "detail_error",
+    "thickness_mean", "thickness_max", "thickness_error", "volume_change", "detail_error",
+    "area_distortion", "metric_distortion", "skel_area_distortion", "skel_metric_distortion",
     "evolution_iterations", "eps_before_evolution",
-    "t_skeleton_s", "t_precompute_s", "t_deform_s", "t_evolution_iter_s", "t_metrics_s",
+    "t_skeleton_s", "t_skeleton_precompute_s", "t_skeleton_deform_s", "t_precompute_s", "t_deform_s", "t_evolution_iter_s", "t_metrics_s",
     "params", "key", "git_commit", "machine", "versions", "timestamp",
 )
 

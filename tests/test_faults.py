@@ -13,7 +13,8 @@ import pytest
 SKB = Path(sys.executable).parent / "skelbench"
 SMALL = ["shape=ellipsoid", "shape.n_lon=40", "shape.n_lat=21"]
 METHODS = "method=ssd,dqs,blending"
-TIMES = {"timestamp", "machine", "t_skeleton_s", "t_precompute_s", "t_deform_s", "t_evolution_iter_s", "t_metrics_s"}
+TIMES = {"timestamp", "machine", "t_skeleton_s", "t_skeleton_precompute_s", "t_skeleton_deform_s", "t_precompute_s", "t_deform_s",
+         "t_evolution_iter_s", "t_metrics_s"}
 
 
 def sweep(tmp_path, *args, fault=None, launcher=None):

@@ -1,4 +1,5 @@
-"""The contract every method plugin keeps, parametrised over every yaml in conf/method/."""
+"""The contract every method plugin keeps, parametrised over every yaml in conf/method/ and over
+both skeleton deformers (SSD, ARAP): any method combines with either."""
 from __future__ import annotations
 
 
@@ -20,9 +21,11 @@ def compose(overrides):
         return hcompose(config_name="config", overrides=overrides)
 
 
-@pytest.fixture(scope="module")
-def setup(small_setup):
-    return small_setup
+@pytest.fixture(scope="module", params=["ssd", "arap"])
+def setup(small_setup, request):
+    from skelbench.skeleton_deformer import DEFORMERS
+
+    return small_setup.with_deformer(DEFORMERS[request.param]())
 
 
 def method(name) -> Method:

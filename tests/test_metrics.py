@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from skelbench import SkelbenchError, epsilon, self_intersections, union_f
-from skelbench.metrics import (detail_error, epsilon_stats, self_intersection_pairs, self_intersection_report,
+from skelbench.metrics import (area_distortion, detail_error, metric_distortion, epsilon_stats, self_intersection_pairs, self_intersection_report,
                                thickness_error, volume, volume_change)
 from skelbench.shapes import ellipsoid, merge, sphere
 
@@ -137,3 +137,46 @@ def test_detail_error_is_zero_for_rigid_motions_and_positive_for_noise():
     assert detail_error(m.V, m.V @ R.T + [1, 2, 3], m.F) < 1e-10
     noisy = m.V + np.random.default_rng(3).normal(size=m.V.shape) * 1e-3
     assert detail_error(m.V, noisy, m.F) > 0.05
+
+
+# ---------------------------------------------------------------------------- area and metric distortion
+def strip(n: int = 30):
+    """A flat 2 x 1 strip in the xy plane, (n+1) x 3 vertices."""
+    x, y = np.meshgrid(np.linspace(0, 2, n + 1), np.linspace(0, 1, 3), indexing="ij")
+    V = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    idx = np.arange(V.shape[0]).reshape(n + 1, 3)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    return V, np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+
+
+def test_distortion_is_zero_for_rigid_motions_and_for_bending():
+    V, F = strip()
+    Q = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))[0]
+    assert area_distortion(V, V @ Q.T + 1.0, F) < 1e-14 and metric_distortion(V, V @ Q.T + 1.0, F) < 1e-13
+    # roll the strip onto a cylinder (an isometry up to the chords): the first fundamental form stays
+    r = 1.0
+    W = np.stack([r * np.sin(V[:, 0] / r), V[:, 1], r * (1 - np.cos(V[:, 0] / r))], axis=1)
+    chord = 2 * r * np.sin(2 / 30 / (2 * r)) / (2 / 30)  # a chord's length over its arc
+    assert metric_distortion(V, W, F) < 1.5 * (1 - chord ** 2)  # only the chords shrink the x edges
+
+
+def test_distortion_of_a_uniform_scaling():
+    V, F = strip()
+    s = 1.1
+    assert area_distortion(V, s * V, F) == pytest.approx(s ** 2 - 1, rel=1e-12)
+    assert metric_distortion(V, s * V, F) == pytest.approx(np.sqrt(2) * (s ** 2 - 1), rel=1e-12)
+    # stretch along x only: G = diag(s², 1), so the norm is s² − 1 and the area grows by s − 1
+    T = V * [s, 1, 1]
+    assert metric_distortion(V, T, F) == pytest.approx(s ** 2 - 1, rel=1e-12)
+    assert area_distortion(V, T, F) == pytest.approx(s - 1, rel=1e-12)
+
+
+def test_distortion_skips_degenerate_rest_faces():
+    V, F = strip()
+    V2 = np.vstack([V, V[:1], V[:1]])  # a zero-area face, as a skeletal mesh has
+    F2 = np.vstack([F, [[0, len(V), len(V) + 1]]])
+    W2 = V2.copy()
+    W2[-1] += 1.0  # whatever it becomes, a zero-area rest face weighs nothing in the metric
+    assert np.isfinite(metric_distortion(V2, W2, F2)) and metric_distortion(V2, W2, F2) < 1e-14
+    with pytest.raises(SkelbenchError, match="differ in shape"):
+        area_distortion(V, V[:-1], F)

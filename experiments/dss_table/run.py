@@ -48,7 +48,7 @@ def pipeline(mesh: Mesh, rig, poses: dict) -> dict:
     (Wm, Ws), t_w = timed(lambda: setup_weights(mesh.V, mesh.F, skel.centers, rig, kind="heat"))
     check_rig(mesh, rig, Wm)
     setup = Setup(mesh, skel, rig, Wm, Ws)
-    setup.skeleton_lbs  # noqa: B018 - built with the weights
+    setup.skeleton_state  # noqa: B018 - built with the weights
     pre, t_fac = timed(lambda: precompute(mesh, skel))
     reconstruct(pre, skel.centers)  # load the compiled kernel
     res = {}

@@ -1,0 +1,10 @@
+# Beyond the paper (§5's wish): an as-rigid-as-possible deformation of the skeletal mesh. Skeletal
+# vertices near each bone follow it rigidly; the rest minimise the ARAP energy, started from SSD.
+_target_: skelbench.skeleton_deformer.ARAP
+capsule: 0.25      # a bone holds the skeletal vertices within this fraction of its length
+joint_gap: 0.2     # ... except within this fraction of its length from a shared joint (free to bend)
+iterations: 10     # local/global iterations (SPEC: 5-10)
+tol: 1.0e-6        # stop when no vertex moves more than this x the bbox diagonal
+weights: cotan     # cotan (angles clamped to [1, 90] degrees) | uniform
+mu: 1.0e-3         # rotation prior: makes rank-deficient spokes (coincident poles) well posed
+backend: auto      # sparse Cholesky: auto | cholespy | cholmod | scipy

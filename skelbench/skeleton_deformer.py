@@ -1,0 +1,124 @@
+"""Skeleton deformers: how the stick figure moves the skeletal mesh S into S^d (config group
+``skeleton_deformer``).  Every reconstruction method reads S^d through
+:meth:`skelbench.method.Setup.deformed_skeleton`, so any method combines with either deformer.
+
+* :class:`SSD` — the paper's §2: linear blend skinning of the skeletal vertices with the weights
+  at ``s_i`` (SPEC §2b).  The default.
+* :class:`ARAP` — beyond the paper (its §5 asks for bending deformations of the skeletal mesh,
+  which keep the first fundamental form and so, by its Appendix A, the surface's area element):
+  skeletal vertices inside a capsule around each bone follow that bone's rigid transform, the rest
+  minimise the as-rigid-as-possible energy (:mod:`skelbench.arap`), initialised from SSD.
+
+A deformer is ``precompute(setup) -> state`` (once per setup, timed) and
+``deform(state, R, t) -> (n, 3)`` for the bone transforms of a pose.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from . import arap
+from .errors import SkelbenchError
+from .rig import Rig, point_segment_distance
+from .skinning import lbs_matrix, stack_transforms
+
+
+class SkeletonDeformer(ABC):
+    """Base class of the skeleton deformers (the protocol)."""
+
+    name = "skeleton_deformer"
+
+    @abstractmethod
+    def precompute(self, setup):
+        """Everything that does not depend on the pose."""
+
+    @abstractmethod
+    def deform(self, state, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, dict]:
+        """``(S^d (n, 3), info)`` for bone transforms ``R (B, 3, 3)``, ``t (B, 3)``."""
+
+    def params(self) -> dict:
+        return {"name": self.name, **{k: v for k, v in vars(self).items() if not k.startswith("_")}}
+
+
+class SSD(SkeletonDeformer):
+    """The paper's SSD of the skeletal mesh: one (n, 4B) × (4B, 3) product per pose (libigl's LBS matrix)."""
+
+    name = "ssd"
+
+    def precompute(self, setup):
+        return lbs_matrix(setup.skel.centers, setup.W_skel)
+
+    def deform(self, state, R, t):
+        return state @ stack_transforms(R, t), {}
+
+
+def bone_handles(S: np.ndarray, rig: Rig, *, capsule: float = 0.25, joint_gap: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
+    """The skeletal vertices each bone holds rigidly: ``(index (c,), bone (c,))``.
+
+    A vertex is held by its nearest bone b when it lies within ``capsule × |b|`` of the bone's
+    segment and its closest point is farther than ``joint_gap × |b|`` from every end of b that is
+    a joint shared with another bone (the joints' neighbourhoods stay free to bend).
+    """
+    D, s = point_segment_distance(S, rig.heads, rig.tails)
+    lengths = np.linalg.norm(rig.tails - rig.heads, axis=1)
+    ends = np.concatenate([rig.heads, rig.tails])
+    tol = 1e-9 * max(float(np.abs(ends).max()), 1.0)
+    near = np.linalg.norm(ends[:, None] - ends[None], axis=2) < tol
+    B = rig.n_bones
+    shared = near.sum(axis=1) > 1  # another bone's head or tail is at this end
+    head_shared, tail_shared = shared[:B], shared[B:]
+    b = D.argmin(axis=1)
+    ii = np.arange(len(S))
+    ok = D[ii, b] <= capsule * lengths[b]
+    u = s[ii, b]
+    ok &= ~(head_shared[b] & (u < joint_gap)) & ~(tail_shared[b] & (u > 1.0 - joint_gap))
+    return np.flatnonzero(ok), b[ok]
+
+
+class ARAP(SkeletonDeformer):
+    """As-rigid-as-possible deformation of the skeletal mesh driven by the stick figure.
+
+    Parameters
+    ----------
+    capsule, joint_gap : which vertices each bone holds (:func:`bone_handles`), fractions of the
+        bone's length; iterations, tol : local/global iterations and the stopping move
+        (:func:`skelbench.arap.solve`); weights : ``cotan`` (clamped) or ``uniform``;
+        mu : the rotation prior's strength; backend : the Cholesky backend.
+    """
+
+    name = "arap"
+
+    def __init__(self, capsule: float = 0.25, joint_gap: float = 0.2, iterations: int = 10, tol: float = 1e-6,
+                 weights: str = "cotan", mu: float = 1e-3, backend: str = "auto"):
+        if not (capsule > 0 and 0 <= joint_gap < 0.5 and iterations >= 1):
+            raise SkelbenchError(f"ARAP skeleton deformer needs capsule > 0, 0 <= joint_gap < 0.5 and "
+                                 f"iterations >= 1 (got {capsule}, {joint_gap}, {iterations})")
+        self.capsule, self.joint_gap, self.iterations, self.tol = float(capsule), float(joint_gap), int(iterations), float(tol)
+        self.weights, self.mu, self.backend = weights, float(mu), backend
+
+    def precompute(self, setup):
+        S0 = setup.skel.centers
+        idx, bone = bone_handles(S0, setup.rig, capsule=self.capsule, joint_gap=self.joint_gap)
+        missing = np.setdiff1d(np.arange(setup.rig.n_bones), bone)
+        if len(missing):
+            raise SkelbenchError(f"ARAP skeleton deformer: bone {setup.rig.names[missing[0]]!r} holds no skeletal vertex "
+                                 f"(capsule {self.capsule} of its length); raise skeleton_deformer.capsule")
+        problem = arap.precompute(S0, setup.mesh.F, idx, weights=self.weights, mu=self.mu, backend=self.backend)
+        order = np.searchsorted(problem.b, idx)  # problem.b is sorted
+        handle_bone = np.empty(len(idx), dtype=np.int64)
+        handle_bone[order] = bone
+        return {"problem": problem, "bone": handle_bone, "lbs": lbs_matrix(S0, setup.W_skel),
+                "W": np.asarray(setup.W_skel, dtype=np.float64)}
+
+    def deform(self, state, R, t):
+        a: arap.ARAP = state["problem"]
+        X0 = state["lbs"] @ stack_transforms(R, t)  # the SSD start
+        bb = state["bone"]
+        bc = np.einsum("cij,cj->ci", R[bb], a.V0[a.b]) + t[bb]
+        Q = arap.closest_rotations((state["W"] @ R.reshape(len(R), 9)).reshape(-1, 3, 3))
+        X, info = arap.solve(a, bc, X0, Q=Q, iterations=self.iterations, tol=self.tol)
+        return X, {"arap_iterations": info["iterations"], "arap_handles": int(len(a.b))}
+
+
+DEFORMERS = {"ssd": SSD, "arap": ARAP}

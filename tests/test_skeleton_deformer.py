@@ -1,0 +1,192 @@
+"""Skeleton deformers (SSD, ARAP): invariants, agreement with libigl, and the claim of issue 8 —
+the ARAP deformer keeps the skeletal mesh's areas better than the paper's SSD."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import requires_data
+from skelbench import arap
+from skelbench.errors import SkelbenchError
+from skelbench.metrics import area_distortion, metric_distortion
+from skelbench.rig import Pose, axis_angle, forward_kinematics
+from skelbench.skeleton_deformer import ARAP, SSD, bone_handles
+
+
+@pytest.fixture(scope="module")
+def arap_setup(small_setup):
+    return small_setup.with_deformer(ARAP())
+
+
+def test_identity_pose_gives_the_rest_skeleton(arap_setup):
+    S = arap_setup.deformed_skeleton(Pose.identity(arap_setup.rig))
+    err = np.abs(S - arap_setup.skel.centers).max() / arap_setup.mesh.bbox_diagonal
+    assert err < 1e-10, err
+
+
+def test_rigid_motion_gives_that_rigid_motion(arap_setup):
+    rng = np.random.default_rng(3)
+    Q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    Q *= np.sign(np.linalg.det(Q))
+    t = rng.normal(size=3)
+    S = arap_setup.deformed_skeleton(Pose.rigid(arap_setup.rig, Q, t))
+    np.testing.assert_allclose(S, arap_setup.skel.centers @ Q.T + t, atol=1e-9 * arap_setup.mesh.bbox_diagonal, rtol=0)
+
+
+def test_handles_follow_their_bones_exactly(arap_setup):
+    rig = arap_setup.rig
+    pose = Pose.from_spec(rig, {"bones": {"right": {"axis": [0, 1, 0], "angle_deg": 40}}})
+    S = arap_setup.deformed_skeleton(pose)
+    R, t = forward_kinematics(rig, pose)
+    idx, bone = bone_handles(arap_setup.skel.centers, rig)
+    assert len(np.unique(bone)) == rig.n_bones
+    want = np.einsum("cij,cj->ci", R[bone], arap_setup.skel.centers[idx]) + t[bone]
+    np.testing.assert_allclose(S[idx], want, atol=1e-12, rtol=0)
+    info = arap_setup.skeleton_report()
+    assert info["skeleton_deformer"] == "arap" and info["arap_handles"] == len(idx) and info["arap_iterations"] >= 1
+
+
+def test_handles_leave_the_joint_free(small_setup):
+    S, rig = small_setup.skel.centers, small_setup.rig
+    idx, _ = bone_handles(S, rig, joint_gap=0.2)
+    joint = rig.tails[0]
+    lengths = np.linalg.norm(rig.tails - rig.heads, axis=1)
+    # nothing within 0.2 of a bone length of the shared joint (measured along the bone) is held
+    along = np.abs((S[idx] - joint) @ ((rig.tails[0] - rig.heads[0]) / lengths[0]))
+    assert along.min() >= 0.2 * lengths.min() - 1e-12
+
+
+def test_the_result_is_cached_per_pose_and_read_only(arap_setup):
+    pose = Pose.from_spec(arap_setup.rig, {"bones": {"right": {"axis": [0, 1, 0], "angle_deg": 25}}})
+    a = arap_setup.deformed_skeleton(pose)
+    b = arap_setup.deformed_skeleton(Pose(np.array(pose.rotations), pose.translation))
+    assert a is b and not a.flags.writeable
+
+
+def test_a_bone_without_handles_is_a_clear_error(small_setup):
+    with pytest.raises(SkelbenchError, match="holds no skeletal vertex.*capsule"):
+        small_setup.with_deformer(ARAP(capsule=1e-9)).deformed_skeleton(Pose.identity(small_setup.rig))
+
+
+def test_bad_parameters_are_refused():
+    with pytest.raises(SkelbenchError, match="capsule > 0"):
+        ARAP(capsule=0)
+    with pytest.raises(SkelbenchError, match="ARAP weights"):
+        arap.edge_weights(np.eye(3), np.array([[0, 1, 2]]), kind="mean-value")
+
+
+# ---------------------------------------------------------------------------- the solver against libigl
+def icosphere(levels: int = 2):
+    """An icosahedron subdivided and projected to the sphere: every angle acute."""
+    import igl
+
+    p = (1 + 5 ** 0.5) / 2
+    V = np.array([[-1, p, 0], [1, p, 0], [-1, -p, 0], [1, -p, 0], [0, -1, p], [0, 1, p], [0, -1, -p], [0, 1, -p],
+                  [p, 0, -1], [p, 0, 1], [-p, 0, -1], [-p, 0, 1]], float)
+    F = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
+                  [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
+                  [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
+    V, F = igl.upsample(V, F, levels)
+    return V / np.linalg.norm(V, axis=1, keepdims=True), F
+
+
+@pytest.fixture(scope="module")
+def clean_problem():
+    from skelbench.mesh import Mesh
+
+    m = Mesh(*icosphere())
+    z = m.V[:, 2]
+    b = np.flatnonzero((z > 0.7 * z.max()) | (z < 0.7 * z.min()))
+    bc = m.V[b].copy()
+    top = bc[:, 2] > 0
+    bc[top] = bc[top] @ axis_angle([1, 0, 0], 40).T + [0.2, 0, 0]
+    X0 = m.V.copy()
+    X0[b] = bc
+    return m, b, bc, X0
+
+
+def test_weights_equal_libigl_cotangents_on_an_acute_mesh(clean_problem):
+    import igl
+
+    m = clean_problem[0]
+    u, v = m.V[m.F[:, [1, 2, 0]]] - m.V[m.F], m.V[m.F[:, [2, 0, 1]]] - m.V[m.F]
+    assert (np.einsum("mcd,mcd->mc", u, v) > 0).all()  # every angle acute: no clamping happens
+    E, w = arap.edge_weights(m.V, m.F, floor=0.0)
+    C = igl.cotmatrix(m.V, m.F)
+    np.testing.assert_allclose(w, np.asarray(C[E[:, 0], E[:, 1]]).ravel(), rtol=1e-12, atol=1e-14)
+
+
+def test_reaches_libigl_arap_energy(clean_problem):
+    import igl
+
+    m, b, bc, X0 = clean_problem
+    d = igl.ARAPData()
+    d.energy = igl.ARAP_ENERGY_TYPE_SPOKES
+    d.max_iter = 50
+    igl.arap_precomputation(m.V, m.F, 3, b.astype(np.int32), d)
+    U_igl = igl.arap_solve(bc, d, X0.copy())
+    a = arap.precompute(m.V, m.F, b, floor=0.0, mu=0.0)
+    U, info = arap.solve(a, bc, X0, iterations=50, tol=0.0)
+    e_igl = arap.energy(a, U_igl, arap.local_step(a, U_igl))
+    # measured: both 0.729668 from 12.786 (a 17.5x drop); positions 8e-8 x diag apart
+    assert info["energy"] <= e_igl * (1 + 1e-9)
+    assert info["energy"] < info["energy_initial"] / 15
+    diag = np.linalg.norm(m.V.max(0) - m.V.min(0))
+    assert np.abs(U - U_igl).max() / diag < 1e-6
+
+
+def test_energy_never_increases(clean_problem):
+    m, b, bc, X0 = clean_problem
+    a = arap.precompute(m.V, m.F, b)
+    X, R = X0.copy(), arap.local_step(a, X0)
+    e = [arap.energy(a, X, R)]
+    for _ in range(8):
+        X = arap.global_step(a, R, bc)
+        e.append(arap.energy(a, X, R))   # the global step minimises over X for fixed R
+        R = arap.local_step(a, X)
+        e.append(arap.energy(a, X, R))   # the local step over R for fixed X (up to the prior)
+    assert all(e1 <= e0 * (1 + 1e-3) + 1e-12 for e0, e1 in zip(e, e[1:])), e
+
+
+def test_libigl_arap_fails_on_a_skeletal_mesh_where_ours_does_not(fig13_skel):
+    """Why skelbench has its own ARAP: coincident poles give zero-area triangles, libigl returns NaN."""
+    import igl
+
+    S, F = fig13_skel.centers, fig13_case().mesh.F
+    A = igl.doublearea(S, F)
+    assert (A < 1e-9 * A.mean()).sum() > 100  # measured 292 (94 exactly zero)
+    b = np.flatnonzero(np.abs(S[:, 0]) > 0.5)
+    d = igl.ARAPData()
+    igl.arap_precomputation(S, F, 3, b.astype(np.int32), d)
+    assert not np.isfinite(igl.arap_solve(S[b], d, S.copy())).all()
+    X, _ = arap.solve(arap.precompute(S, F, b), S[b], S)
+    np.testing.assert_allclose(X, S, atol=1e-10, rtol=0)
+
+
+# ---------------------------------------------------------------------------- the claim
+def fig13_case():
+    from skelbench.cases import fig13
+
+    return fig13()
+
+
+def distortions(setup, pose):
+    S0, F = setup.skel.centers, setup.mesh.F
+    out = {}
+    for d in (SSD(), ARAP()):
+        Sd = setup.with_deformer(d).deformed_skeleton(pose)
+        out[d.name] = (area_distortion(S0, Sd, F), metric_distortion(S0, Sd, F))
+    return out
+
+
+def test_arap_keeps_skeletal_areas_better_than_ssd_on_fig13(fig13_skel):
+    from skelbench.method import Setup
+    from skelbench.skinning import setup_weights
+
+    case, skel = fig13_case(), fig13_skel
+    Wm, Ws = setup_weights(case.mesh.V, case.mesh.F, skel.centers, case.rig, **case.weights)
+    d = distortions(Setup(case.mesh, skel, case.rig, Wm, Ws), case.pose)
+    # measured: SSD area 0.01031, metric 0.02057; ARAP area 0.00260, metric 0.00568
+    assert d["ssd"][0] > 0.009 and d["ssd"][1] > 0.018
+    assert d["arap"][0] < 0.0035 and d["arap"][1] < 0.0075
+    assert d["arap"][0] < 0.4 * d["ssd"][0] and d["arap"][1] < 0.4 * d["ssd"][1]
