@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 export SKELBENCH_DATA_DIR ?= $(abspath ../shared/meshes)
 
-.PHONY: run test bench venv clean
+.PHONY: run test bench gallery venv clean
 
 venv: $(STAMP)
 
@@ -25,6 +25,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks
+
+gallery: $(STAMP)
+	$(BIN)/python experiments/gallery/run.py hydra/launcher=local
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -109,6 +109,7 @@ def suite(name: str, mesh, rig, pose, weights: dict, repeats: int, dss_faces: in
         cKDTree(X).query_ball_point(X, rad, return_sorted=False, workers=-1)
 
     rec("evolution iteration", iteration, "solve + kd-tree radius query", limit)
+    out += peers(name, mesh, setup, pose, pre, Y, M, T, repeats)
     rec("metrics (exact eps + self-intersections)",
         lambda: (epsilon_stats(X, Sd, rad), self_intersections(X, mesh.F)), "1-NN kd-tree query",
         lambda: cKDTree(Sd).query(X, k=1, workers=-1))
@@ -120,16 +121,91 @@ def suite(name: str, mesh, rig, pose, weights: dict, repeats: int, dss_faces: in
     return out
 
 
+def peers(name, mesh, setup, pose, pre, Y, M, T, repeats: int, max_iter: int = 100) -> list[dict]:
+    """What a user would pick instead, on the same mesh and handles: libigl's ARAP of the surface
+    (the vertices each bone holds: weight ≥ 0.95 of that bone; one iteration, and iterations until
+    no vertex moves 1e-4 × the diagonal, at most ``max_iter``) and libigl's LBS; and the ARAP
+    skeleton deformer against the paper's SSD of the skeletal mesh."""
+    import igl
+
+    from methods.ssd import SSD as SSDMethod
+    from methods.variational import Variational
+    from skelbench.rig import forward_kinematics
+    from skelbench.skeleton_deformer import ARAP
+    from skelbench.skeleton_deformer import SSD as SSDSkeleton
+    from skelbench.skinning import lbs_matrix, stack_transforms
+
+    out = []
+    R, t = forward_kinematics(setup.rig, pose)
+    V, F = mesh.V, mesh.F
+    Wm = setup.W_mesh
+    held = np.flatnonzero(Wm.max(axis=1) >= 0.95)
+    bone = Wm[held].argmax(axis=1)
+    b32 = held.astype(np.int32)
+    bc = np.einsum("cij,cj->ci", R[bone], V[held]) + t[bone]
+    U0 = M @ T  # started from LBS, as the skeleton deformer is
+
+    def igl_pre():
+        d = igl.ARAPData()
+        d.energy = igl.ARAP_ENERGY_TYPE_SPOKES_AND_RIMS
+        d.max_iter = 1
+        igl.arap_precomputation(V, F, 3, b32, d)
+        return d
+
+    data = igl_pre()
+    diag = float(np.linalg.norm(V.max(0) - V.min(0)))
+    iters = {"n": 0}
+
+    def converge():
+        U = U0
+        for k in range(1, max_iter + 1):
+            Un = igl.arap_solve(bc, data, U)
+            move = np.abs(Un - U).max()
+            U = Un
+            if move < 1e-4 * diag:
+                break
+        iters["n"] = k
+        return U
+
+    var = Variational()
+    st = var.precompute(setup)
+    deform = lambda: var.deform(st, pose)  # noqa: E731
+    t_var, peak_var = measure(deform, repeats)
+
+    def row(stage, t, peak, baseline, tb, **extra):
+        out.append({"stage": stage, "mesh": name, "triangles": int(mesh.n_faces), "median_s": t, "peak_mb": peak,
+                    "baseline": baseline, "baseline_s": tb, "ratio": t / tb if tb > 0 else None, **extra})
+
+    t1, _ = measure(lambda: igl.arap_solve(bc, data, U0), repeats)
+    row("deform/variational", t_var, peak_var, "peer: libigl ARAP, one iteration", t1)
+    reps = max(1, min(repeats, 2))
+    tc, _ = measure(converge, reps)
+    row("deform/variational", t_var, peak_var, f"peer: libigl ARAP to convergence ({iters['n']} iterations)", tc,
+        peer_iterations=iters["n"])
+    tp, _ = measure(igl_pre, reps)
+    tv, pv = measure(lambda: Variational().precompute(setup), reps)
+    row("precompute/variational", tv, pv, "peer: libigl ARAP precomputation", tp)
+    ssd = SSDMethod()
+    s_st = ssd.precompute(setup)
+    ts, ps = measure(lambda: ssd.deform(s_st, pose), repeats)
+    L_igl = lbs_matrix(V, Wm)  # libigl's LBS: the (n, 4B) matrix once, one product per pose
+    tl, _ = measure(lambda: L_igl @ stack_transforms(*forward_kinematics(setup.rig, pose)), repeats)
+    row("deform/ssd", ts, ps, "peer: libigl LBS (igl.lbs_matrix once, then FK + one product per pose)", tl)
+    sk = setup.with_deformer(ARAP())
+    sk.skeleton_state  # noqa: B018
+    ssd_sk = setup.with_deformer(SSDSkeleton())
+    ssd_st = ssd_sk.skeleton_state
+    ta, pa = measure(lambda: sk.skeleton_deformer.deform(sk.skeleton_state, R, t), reps)
+    row("skeleton deform/arap (10 iterations)", ta, pa, "SSD of the skeletal mesh (the paper)",
+        measure(lambda: ssd_sk.skeleton_deformer.deform(ssd_st, R, t), repeats)[0])
+    return out
+
+
 def threads() -> dict:
-    """The thread counts the numbers were measured with."""
-    import os
+    """The thread counts the numbers were measured with (numba, kd-tree, BLAS/OpenMP pools)."""
+    from skelbench.threads import report
 
-    import numba
-
-    info = {"cpu_count": os.cpu_count(), "numba_threads": numba.get_num_threads()}
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        info[var] = os.environ.get(var)
-    return info
+    return report()
 
 
 def main(argv=None) -> list[dict]:

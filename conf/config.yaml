@@ -19,6 +19,9 @@ defaults:
 
 # deform: run the method and record a row | skeleton: extract the skeleton, report eps and timings
 task: deform
+# Threads per job (numba, kd-tree, BLAS/OpenMP); null: every core, or cores // n_jobs under the
+# joblib launcher (hydra/launcher=local), so parallel jobs never oversubscribe the machine.
+threads: null
 # Rows of every job land in <results_dir>/rows/<key>.json; a re-run skips jobs whose ok row exists.
 results_dir: results/default
 # Folder of the on-disk skeleton cache shared by all jobs; null: $SKELBENCH_CACHE_DIR, else ~/.cache/skelbench.

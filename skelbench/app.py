@@ -32,7 +32,7 @@ from hydra.types import RunMode
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from . import records
+from . import records, threads
 from .errors import ConfigError, SkelbenchError
 from .mesh import Mesh
 from .method import Method, Setup
@@ -187,8 +187,24 @@ def _inject_fault(method: str, stage: str) -> None:
     raise OSError(errno.ENOSPC, f"No space left on device (injected for {method})")
 
 
+def job_threads(cfg: DictConfig) -> int | None:
+    """Threads for this job: ``cfg.threads`` when set; under the joblib launcher with several jobs
+    side by side, ``cores // n_jobs``; else None (every core)."""
+    if cfg.get("threads") is not None:
+        return int(cfg.threads)
+    try:
+        launcher = HydraConfig.get().launcher
+    except ValueError:
+        return None
+    if "joblib" in str(launcher.get("_target_", "")).lower():
+        n_jobs = launcher.get("n_jobs", -1)
+        return threads.per_job(n_jobs) if n_jobs != 1 else None
+    return None
+
+
 def run_deform(cfg: DictConfig) -> dict:
     """One deformation job (see the module docstring); returns its row."""
+    threads.set_threads(job_threads(cfg))
     spec = _spec(cfg)
     key = records.job_key(spec)
     names = {"method": choice("method", "method"), "shape": choice("shape", "shape"),
@@ -244,7 +260,7 @@ def run_deform(cfg: DictConfig) -> dict:
         raise
     row = records.ordered({**base, **out["row"], **extra, "status": "ok", "error": "", "vertices": mesh.n_vertices,
                            "triangles": mesh.n_faces, "bbox_diagonal": mesh.bbox_diagonal, "t_skeleton_s": t_skel,
-                           "dss": dss is not None})
+                           "dss": dss is not None, "threads": json.dumps(threads.report(), sort_keys=True)})
     try:
         _inject_fault(names["method"], "write")
         _save_meshes(results_dir, key, mesh, out)

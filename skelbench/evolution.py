@@ -28,6 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
+from . import threads
 from .errors import SkelbenchError
 from .laplacian import Factor
 from .mesh import bbox_diagonal
@@ -45,7 +46,7 @@ def paper_argmin(X: np.ndarray, Sd: np.ndarray, R: np.ndarray) -> np.ndarray:
     j = i is always a candidate (its distance is 0).
     """
     tree = cKDTree(X)
-    lists = tree.query_ball_point(X, R, return_sorted=False, workers=-1)
+    lists = tree.query_ball_point(X, R, return_sorted=False, workers=threads.workers())
     counts = np.fromiter((len(c) for c in lists), dtype=np.int64, count=len(X))
     j = np.concatenate(lists).astype(np.int64)
     i = np.repeat(np.arange(len(X)), counts)

@@ -13,11 +13,12 @@ import numpy as np
 from numba import njit, prange
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, parallel=True)
 def triangle_maps_kernel(Sd, F, B0_inv, rest_ok, min_edge, min_sine, M, ok):
-    """Fill ``M`` (m, 3, 3) with ``Bd B0⁻¹`` and ``ok`` (m,) with frame validity (rest and deformed)."""
+    """Fill ``M`` (m, 3, 3) with ``Bd B0⁻¹`` and ``ok`` (m,) with frame validity (rest and deformed).
+    Faces are independent: a parallel loop (numba threads, :mod:`skelbench.threads`)."""
     m = F.shape[0]
-    for t in range(m):
+    for t in prange(m):
         i, j, k = F[t, 0], F[t, 1], F[t, 2]
         ax, ay, az = Sd[i, 0], Sd[i, 1], Sd[i, 2]
         e1x, e1y, e1z = Sd[j, 0] - ax, Sd[j, 1] - ay, Sd[j, 2] - az
@@ -49,12 +50,15 @@ def triangle_maps_kernel(Sd, F, B0_inv, rest_ok, min_edge, min_sine, M, ok):
             M[t, 2, b] = v2 * p0 + e1z * p1 + e2z * p2
 
 
-@njit(cache=True, fastmath=False)
-def stitch_rhs_kernel(Sd, F, M, D, RF, cot, inv_n, Y):
-    """Accumulate ``ỹ`` of eq. (5) into ``Y`` (n, 3, zeroed) from the fragments of eq. (3)."""
+@njit(cache=True, fastmath=False, parallel=True)
+def stitch_rhs_kernel(Sd, F, M, D, RF, cot, inv_n, vf_ptr, vf_inc, C, Y):
+    """``ỹ`` of eq. (5) into ``Y`` (n, 3) from the fragments of eq. (3), in two parallel passes:
+    each face's three corner contributions into ``C`` (m, 3, 3), then each vertex sums its own
+    (``vf_ptr`` (n+1,), ``vf_inc``: the incident ``3 t + c`` in increasing order — no write races,
+    and the same sum order for any thread count)."""
     m = F.shape[0]
-    XF = np.empty((3, 3))  # one allocation, reused for every triangle
-    for t in range(m):
+    for t in prange(m):
+        XF = np.empty((3, 3))
         for c in range(3):
             s = F[t, c]
             d0, d1, d2 = D[t, c, 0], D[t, c, 1], D[t, c, 2]
@@ -78,7 +82,17 @@ def stitch_rhs_kernel(Sd, F, M, D, RF, cot, inv_n, Y):
             w2 = cot[t, cj]
             wi = w1 + w2 + inv_n[i]
             for a in range(3):
-                Y[i, a] += wi * XF[c, a] - w1 * XF[cj, a] - w2 * XF[ck, a]
+                C[t, c, a] = wi * XF[c, a] - w1 * XF[cj, a] - w2 * XF[ck, a]
+    n = Y.shape[0]
+    for i in prange(n):
+        y0 = y1 = y2 = 0.0
+        for k in range(vf_ptr[i], vf_ptr[i + 1]):
+            q = vf_inc[k]
+            t, c = q // 3, q % 3
+            y0 += C[t, c, 0]
+            y1 += C[t, c, 1]
+            y2 += C[t, c, 2]
+        Y[i, 0], Y[i, 1], Y[i, 2] = y0, y1, y2
 
 
 # ---------------------------------------------------------------------------- inner poles (SPEC §1.1)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import threads
 from .errors import SkelbenchError
 from .laplacian import cotan_laplacian
 from .mesh import bbox_diagonal, signed_volume
@@ -133,7 +134,7 @@ def _union_f_buckets(points, centers, radii, *, ratio: float = 1.5, k0: int = 8,
         todo = np.arange(len(Z))
         K = min(k0, len(idx))
         while todo.size:
-            d, j = tree.query(Z[todo], k=K, workers=-1)
+            d, j = tree.query(Z[todo], k=K, workers=threads.workers())
             d, j = d.reshape(len(todo), K), j.reshape(len(todo), K)
             vals = d - r[idx][j]
             a = vals.argmin(axis=1)

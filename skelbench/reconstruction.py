@@ -151,6 +151,8 @@ class Precomputed:
     D: np.ndarray  # (m, 3, 3) the corners' radial directions N0[F]
     RF: np.ndarray  # (m, 3, 1) the corners' radii R[F]
     inv_n: np.ndarray  # (n,) 1 / N_i
+    vf_ptr: np.ndarray  # (n + 1,) vertex → incident corners (CSR pointers)
+    vf_inc: np.ndarray  # (3m,) the incident corners 3 t + c, vertex by vertex, increasing
 
 
 def precompute(mesh: Mesh, skel: SkeletalMesh, *, backend: str = "auto") -> Precomputed:
@@ -165,9 +167,13 @@ def precompute(mesh: Mesh, skel: SkeletalMesh, *, backend: str = "auto") -> Prec
     B0, ok0 = triangle_frames(skel.centers, mesh.F, min_edge=min_edge)
     B0_inv = np.linalg.inv(B0)  # degenerate rest frames are the identity (triangle_frames)
     G = stitch_operator(mesh.F, cot, mesh.n_vertices)
+    flat = mesh.F.ravel()
+    valence = np.bincount(flat, minlength=mesh.n_vertices)
+    vf_ptr = np.concatenate([[0], np.cumsum(valence)]).astype(np.int64)
+    vf_inc = np.argsort(flat, kind="stable").astype(np.int64)
     return Precomputed(mesh, skel, cot, factor, face_neighbors(mesh.F), min_edge, B0_inv, ok0, G,
                        np.ascontiguousarray(skel.normals[mesh.F]), np.ascontiguousarray(skel.radii[mesh.F][..., None]),
-                       1.0 / np.bincount(mesh.F.ravel(), minlength=mesh.n_vertices))
+                       1.0 / valence, vf_ptr, vf_inc)
 
 
 def fill_degenerate(M: np.ndarray, ok: np.ndarray, neighbors: np.ndarray) -> np.ndarray:
@@ -221,8 +227,9 @@ def reconstruct(pre: Precomputed, Sd: np.ndarray, *, return_fragments: bool = Fa
         if not ok.any():
             raise SkelbenchError("no skeletal triangle has a frame: the skeletal mesh is degenerate everywhere")
         M = fill_degenerate(M, ok, pre.neighbors)
-        Y = np.zeros((pre.mesh.n_vertices, 3))
-        stitch_rhs_kernel(Sd, pre.mesh.F, M, pre.D, pre.RF, pre.cot, pre.inv_n, Y)
+        Y = np.empty((pre.mesh.n_vertices, 3))
+        stitch_rhs_kernel(Sd, pre.mesh.F, M, pre.D, pre.RF, pre.cot, pre.inv_n, pre.vf_ptr, pre.vf_inc,
+                          np.empty((m, 3, 3)), Y)
     elif kernel in ("numba", "numpy"):
         M, bad = triangle_maps(pre.skel.centers, Sd, pre.mesh.F, min_edge=pre.min_edge, neighbors=pre.neighbors,
                                rest=(pre.B0_inv, pre.rest_ok))

@@ -30,7 +30,7 @@ COLUMNS = (
     "area_distortion", "metric_distortion", "skel_area_distortion", "skel_metric_distortion",
     "evolution_iterations", "eps_before_evolution",
     "t_skeleton_s", "t_skeleton_precompute_s", "t_skeleton_deform_s", "t_precompute_s", "t_deform_s", "t_evolution_iter_s", "t_metrics_s",
-    "params", "key", "git_commit", "machine", "versions", "timestamp",
+    "params", "threads", "key", "git_commit", "machine", "versions", "timestamp",
 )
 
 

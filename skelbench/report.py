@@ -65,12 +65,17 @@ def summary_table(df):
     if ok.empty:
         return pd.DataFrame()
     ok["t_total_s"] = ok["t_precompute_s"].astype(float) + ok["t_deform_s"].astype(float)
-    cols = ["shape", "pose", "method", "eps", "eps_rel", "eps_signed", "self_intersections", "self_intersections_new",
-            "thickness_mean", "volume_change", "detail_error", "t_skeleton_s", "t_precompute_s", "t_deform_s",
-            "t_total_s", "evolution_iterations", "t_evolution_iter_s"]
+    if "skeleton_deformer" not in ok.columns:
+        ok["skeleton_deformer"] = "ssd"
+    ok["skeleton_deformer"] = ok["skeleton_deformer"].fillna("ssd")
+    cols = ["shape", "pose", "method", "skeleton_deformer", "eps", "eps_rel", "eps_signed", "self_intersections",
+            "self_intersections_new", "thickness_mean", "volume_change", "detail_error", "skel_area_distortion",
+            "area_distortion", "t_skeleton_s", "t_precompute_s", "t_deform_s", "t_total_s", "evolution_iterations",
+            "t_evolution_iter_s"]
     ok = ok[[c for c in cols if c in ok.columns]]
     ok["_o"] = ok["method"].map({m: i for i, m in enumerate(_order(ok["method"]))})
-    return ok.sort_values(["shape", "pose", "_o"]).drop(columns="_o").reset_index(drop=True)
+    return ok.sort_values(["shape", "pose", "_o", "skeleton_deformer"], ascending=[True, True, True, False]) \
+        .drop(columns="_o").reset_index(drop=True)
 
 
 def fig13_table(df):
@@ -81,7 +86,8 @@ def fig13_table(df):
     rows = []
     for _, r in s.iterrows():
         p = PAPER_FIG13.get(r["method"], {})
-        rows.append({"method": r["method"], "paper panel": p.get("label", "–"), "ε (ours)": r["eps"],
+        rows.append({"method": r["method"] + ("" if r["skeleton_deformer"] == "ssd" else f" ({r['skeleton_deformer']} skeleton)"),
+                     "paper panel": p.get("label", "–"), "ε (ours)": r["eps"],
                      "ε (paper)": p.get("paper_eps"), "time s (ours: precompute + deform)": r["t_total_s"],
                      "time s (paper, 1.7 GHz P4)": p.get("paper_time_s"),
                      "self-intersections (new)": int(r["self_intersections_new"])})

@@ -51,6 +51,7 @@ import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 from tqdm.auto import tqdm
 
+from . import threads
 from .atomic import write_bytes_atomic
 from .errors import SkeletonError, SkelbenchError
 from .mesh import Mesh, readonly, vertex_adjacency, vertex_normals
@@ -191,7 +192,7 @@ class _TetVerdicts:
             ok = np.ones(len(tu), bool)
             check = np.ones(len(tu), bool) if self.quality is None else self.quality[tu] < self.check_quality
             if check.any():
-                nn, _ = self.tree.query(self.centers[tu[check]], k=1, workers=-1)
+                nn, _ = self.tree.query(self.centers[tu[check]], k=1, workers=threads.workers())
                 ok[check] = ru[check] <= nn * (1.0 + self.tol)
             self.n_empty_fail += int((~ok).sum())
             if self.inside_check and ok.any():

@@ -21,7 +21,7 @@ import numpy as np
 from . import arap
 from .errors import SkelbenchError
 from .rig import Rig, point_segment_distance
-from .skinning import lbs_matrix, stack_transforms
+from .skinning import lbs
 
 
 class SkeletonDeformer(ABC):
@@ -42,15 +42,16 @@ class SkeletonDeformer(ABC):
 
 
 class SSD(SkeletonDeformer):
-    """The paper's SSD of the skeletal mesh: one (n, 4B) × (4B, 3) product per pose (libigl's LBS matrix)."""
+    """The paper's SSD of the skeletal mesh (:func:`skelbench.skinning.lbs`: one (n, B) × (B, 12)
+    product and a per-vertex affine map; it reads the weights once, unlike libigl's (n, 4B) LBS matrix)."""
 
     name = "ssd"
 
     def precompute(self, setup):
-        return lbs_matrix(setup.skel.centers, setup.W_skel)
+        return setup.skel.centers, np.ascontiguousarray(setup.W_skel, dtype=np.float64)
 
     def deform(self, state, R, t):
-        return state @ stack_transforms(R, t), {}
+        return lbs(state[0], state[1], R, t), {}
 
 
 def bone_handles(S: np.ndarray, rig: Rig, *, capsule: float = 0.25, joint_gap: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
@@ -58,7 +59,9 @@ def bone_handles(S: np.ndarray, rig: Rig, *, capsule: float = 0.25, joint_gap: f
 
     A vertex is held by its nearest bone b when it lies within ``capsule × |b|`` of the bone's
     segment and its closest point is farther than ``joint_gap × |b|`` from every end of b that is
-    a joint shared with another bone (the joints' neighbourhoods stay free to bend).
+    a joint shared with another bone (the joints' neighbourhoods stay free to bend).  A bone whose
+    capsule holds nothing (a short bone in a thick part) holds the vertices nearest to it outside
+    the joint gaps, and failing that the one vertex nearest to its midpoint: every bone moves S.
     """
     D, s = point_segment_distance(S, rig.heads, rig.tails)
     lengths = np.linalg.norm(rig.tails - rig.heads, axis=1)
@@ -70,9 +73,15 @@ def bone_handles(S: np.ndarray, rig: Rig, *, capsule: float = 0.25, joint_gap: f
     head_shared, tail_shared = shared[:B], shared[B:]
     b = D.argmin(axis=1)
     ii = np.arange(len(S))
-    ok = D[ii, b] <= capsule * lengths[b]
     u = s[ii, b]
-    ok &= ~(head_shared[b] & (u < joint_gap)) & ~(tail_shared[b] & (u > 1.0 - joint_gap))
+    outside_gap = ~(head_shared[b] & (u < joint_gap)) & ~(tail_shared[b] & (u > 1.0 - joint_gap))
+    ok = outside_gap & (D[ii, b] <= capsule * lengths[b])
+    for k in np.setdiff1d(np.arange(B), b[ok]):  # bones (tens), not vertices
+        mine = np.flatnonzero((b == k) & outside_gap)
+        if len(mine) == 0:
+            mine = np.array([np.argmin(np.linalg.norm(S - 0.5 * (rig.heads[k] + rig.tails[k]), axis=1))])
+            b[mine] = k
+        ok[mine] = True
     return np.flatnonzero(ok), b[ok]
 
 
@@ -100,20 +109,15 @@ class ARAP(SkeletonDeformer):
     def precompute(self, setup):
         S0 = setup.skel.centers
         idx, bone = bone_handles(S0, setup.rig, capsule=self.capsule, joint_gap=self.joint_gap)
-        missing = np.setdiff1d(np.arange(setup.rig.n_bones), bone)
-        if len(missing):
-            raise SkelbenchError(f"ARAP skeleton deformer: bone {setup.rig.names[missing[0]]!r} holds no skeletal vertex "
-                                 f"(capsule {self.capsule} of its length); raise skeleton_deformer.capsule")
         problem = arap.precompute(S0, setup.mesh.F, idx, weights=self.weights, mu=self.mu, backend=self.backend)
         order = np.searchsorted(problem.b, idx)  # problem.b is sorted
         handle_bone = np.empty(len(idx), dtype=np.int64)
         handle_bone[order] = bone
-        return {"problem": problem, "bone": handle_bone, "lbs": lbs_matrix(S0, setup.W_skel),
-                "W": np.asarray(setup.W_skel, dtype=np.float64)}
+        return {"problem": problem, "bone": handle_bone, "W": np.ascontiguousarray(setup.W_skel, dtype=np.float64)}
 
     def deform(self, state, R, t):
         a: arap.ARAP = state["problem"]
-        X0 = state["lbs"] @ stack_transforms(R, t)  # the SSD start
+        X0 = lbs(a.V0, state["W"], R, t)  # the SSD start
         bb = state["bone"]
         bc = np.einsum("cij,cj->ci", R[bb], a.V0[a.b]) + t[bb]
         Q = arap.closest_rotations((state["W"] @ R.reshape(len(R), 9)).reshape(-1, 3, 3))

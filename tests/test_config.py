@@ -40,7 +40,7 @@ def test_every_rig_builds_a_figure_and_weights(rig):
             pytest.skip("registry rigs need the data folder")
         from skelbench import data
 
-        mesh = data.load(fig["name"].replace("_tgf", ""))
+        mesh = data.load(cfg.rig.mesh)  # the registry mesh the figure's coordinates belong to
     else:
         mesh = ellipsoid(30, 16)
     r = build_figure(mesh.V, **fig)
@@ -56,8 +56,14 @@ def test_every_rig_builds_a_figure_and_weights(rig):
 def test_every_pose_is_valid_for_its_rig(pose):
     from skelbench.rig import two_bone_rig
 
-    rig = build_figure(None, kind="builtin", name="armadillo") if pose.startswith("armadillo") else \
-        two_bone_rig(ellipsoid(20, 11).V)
+    owner = pose.split("_")[0]  # a character's poses are named <rig>_<pose>
+    if (ROOT / "conf" / "rig" / f"{owner}.yaml").exists():
+        fig = to_dict(compose([f"rig={owner}"]).rig.figure)
+        if fig["kind"] == "registry" and not have_data():
+            pytest.skip("registry rigs need the data folder")
+        rig = build_figure(None, **fig)
+    else:
+        rig = two_bone_rig(ellipsoid(20, 11).V)
     p = Pose.from_spec(rig, to_dict(compose([f"pose={pose}"]).pose))
     assert p.rotations.shape == (rig.n_bones, 3, 3)
 

@@ -13,7 +13,7 @@ import pytest
 SKB = Path(sys.executable).parent / "skelbench"
 SMALL = ["shape=ellipsoid", "shape.n_lon=40", "shape.n_lat=21"]
 METHODS = "method=ssd,dqs,blending"
-TIMES = {"timestamp", "machine", "t_skeleton_s", "t_skeleton_precompute_s", "t_skeleton_deform_s", "t_precompute_s", "t_deform_s",
+TIMES = {"timestamp", "machine", "threads", "t_skeleton_s", "t_skeleton_precompute_s", "t_skeleton_deform_s", "t_precompute_s", "t_deform_s",
          "t_evolution_iter_s", "t_metrics_s"}
 
 
@@ -104,6 +104,14 @@ def test_rows_are_bit_identical_across_runs_and_launchers(tmp_path):
     for m in ra:
         strip = lambda r: {k: v for k, v in r.items() if k not in TIMES}  # noqa: E731
         assert strip(ra[m]) == strip(rb[m]), m
+    # the sequential run uses every core; two joblib jobs side by side get cores // 2 threads each
+    from skelbench.threads import cores
+
+    for m in ra:
+        ta, tb = json.loads(ra[m]["threads"]), json.loads(rb[m]["threads"])
+        assert ta["numba"] == cores() and ta["kdtree_workers"] == -1
+        assert tb["numba"] == tb["kdtree_workers"] == max(1, cores() // 2)
+        assert all(v == tb["numba"] for k, v in tb.items() if k.startswith(("blas:", "openmp:")))
 
 
 def test_an_unwritable_results_folder(tmp_path):

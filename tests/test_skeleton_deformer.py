@@ -63,9 +63,16 @@ def test_the_result_is_cached_per_pose_and_read_only(arap_setup):
     assert a is b and not a.flags.writeable
 
 
-def test_a_bone_without_handles_is_a_clear_error(small_setup):
-    with pytest.raises(SkelbenchError, match="holds no skeletal vertex.*capsule"):
-        small_setup.with_deformer(ARAP(capsule=1e-9)).deformed_skeleton(Pose.identity(small_setup.rig))
+def test_every_bone_holds_a_vertex_even_with_a_tiny_capsule(small_setup):
+    idx, bone = bone_handles(small_setup.skel.centers, small_setup.rig, capsule=1e-9)
+    assert set(bone) == set(range(small_setup.rig.n_bones)) and len(idx) == len(np.unique(idx))
+    S = small_setup.with_deformer(ARAP(capsule=1e-9)).deformed_skeleton(Pose.identity(small_setup.rig))
+    np.testing.assert_allclose(S, small_setup.skel.centers, atol=1e-10, rtol=0)
+
+
+def test_arap_without_handles_is_a_clear_error(small_setup):
+    with pytest.raises(SkelbenchError, match="at least one constrained vertex"):
+        arap.precompute(small_setup.skel.centers, small_setup.mesh.F, [])
 
 
 def test_bad_parameters_are_refused():
@@ -190,3 +197,31 @@ def test_arap_keeps_skeletal_areas_better_than_ssd_on_fig13(fig13_skel):
     assert d["ssd"][0] > 0.009 and d["ssd"][1] > 0.018
     assert d["arap"][0] < 0.0035 and d["arap"][1] < 0.0075
     assert d["arap"][0] < 0.4 * d["ssd"][0] and d["arap"][1] < 0.4 * d["ssd"][1]
+
+
+@requires_data
+@pytest.mark.parametrize("pose,ssd_min,arap_max", [("armadillo_arms_up", 0.070, 0.030), ("armadillo_kick", 0.033, 0.019)])
+def test_arap_keeps_skeletal_areas_better_than_ssd_on_the_armadillo(armadillo_setup, pose, ssd_min, arap_max):
+    from conftest import ROOT
+    from skelbench.rig import load_pose
+
+    d = distortions(armadillo_setup, load_pose(ROOT / "conf" / "pose" / f"{pose}.yaml", armadillo_setup.rig))
+    # measured (43,243 vertices, heat weights): arms up SSD 0.0780 / ARAP 0.0229 (metric 0.313 / 0.067);
+    # kick SSD 0.0370 / ARAP 0.0144 (metric 0.135 / 0.040)
+    assert d["ssd"][0] > ssd_min and d["arap"][0] < arap_max
+    assert d["arap"][0] < 0.5 * d["ssd"][0] and d["arap"][1] < 0.5 * d["ssd"][1]
+
+
+@pytest.fixture(scope="module")
+def armadillo_setup():
+    from skelbench import extract_skeleton
+    from skelbench.data import load
+    from skelbench.method import Setup
+    from skelbench.rig import build_figure
+    from skelbench.skinning import setup_weights
+
+    m = load("armadillo")
+    sk = extract_skeleton(m)
+    rig = build_figure(m.V, kind="builtin", name="armadillo")
+    Wm, Ws = setup_weights(m.V, m.F, sk.centers, rig, kind="heat")
+    return Setup(m, sk, rig, Wm, Ws)

@@ -185,3 +185,18 @@ def test_obtuse_triangles_with_negative_cotan_weights_keep_i_plus_l_spd():
     sk = extract_skeleton(m)
     pre = precompute(m, sk)  # factorises I + L (a failure would raise)
     np.testing.assert_allclose(reconstruct(pre, sk.centers), m.V, atol=1e-10, rtol=0)
+
+
+def test_the_parallel_kernels_give_the_same_bits_for_any_thread_count(f13):
+    from skelbench.threads import cores, set_threads
+
+    p, pre = f13
+    out = []
+    try:
+        for n in (1, cores()):
+            set_threads(n)
+            out.append(reconstruct(pre, p.Sd))
+    finally:
+        set_threads(None)
+    np.testing.assert_array_equal(out[0], out[1])
+    np.testing.assert_allclose(out[0], reconstruct(pre, p.Sd, kernel="numpy"), atol=1e-12, rtol=0)

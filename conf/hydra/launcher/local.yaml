@@ -1,5 +1,5 @@
 # Parallel jobs on this machine (hydra-joblib-launcher): skelbench -m hydra/launcher=local ...
-# One BLAS/OpenMP thread per job so that parallel jobs do not oversubscribe the cores.
+# Each job then uses cores // n_jobs threads (numba, kd-tree, BLAS/OpenMP; skelbench/threads.py): no oversubscription.
 defaults:
   - joblib
 n_jobs: 2

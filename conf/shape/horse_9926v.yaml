@@ -1,0 +1,3 @@
+# Registry mesh 'horse_9926v' (see skelbench/data.py and shared/meshes/README.md for source and licence).
+_target_: skelbench.data.load
+name: horse_9926v

@@ -1,0 +1,174 @@
+"""Scaling study (issue 6): time and memory per stage against the triangle count, 5K to 350K.
+
+    .venv/bin/python experiments/scaling/run.py [--quick]       # -> reports/scaling/
+
+Two families: the paper's ellipsoid 1 : 0.5 : 0.25 on finer and finer grids (the Fig. 13 setup:
+two-bone figure, 30° bend, logistic weights), and the Armadillo (pymeshlab decimations of the
+43K-vertex registry mesh, the mesh itself, and its 346K Loop subdivision; the hand-built figure,
+heat weights, the kick pose).  Stages: skeleton extraction, factorisation, per-pose deform of the
+variational method and of SSD, one evolution iteration, the metrics (exact ε +
+self-intersections), the ARAP skeleton deformer.  Each is the median of repeated runs
+(:func:`benchmarks.__main__.measure`), peak memory by tracemalloc.  Writes ``scaling.csv``,
+``scaling.json``, ``time.png`` and ``memory.png`` (log-log, the fitted exponent of each stage in
+the legend) and ``report.md`` with the exponents and the n^1.2 check of the per-pose cost.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.__main__ import measure, threads  # noqa: E402
+
+OUT = ROOT / "reports" / "scaling"
+ELLIPSOIDS = [(70, 36), (140, 71), (280, 141), (590, 297)]  # 4.9K, 19.6K, 78.4K, 349K triangles
+ARMADILLO_FACES = [5000, 20000]  # decimations; then the 86K mesh and its 346K subdivision
+PER_POSE = ("deform/variational", "deform/ssd", "skeleton deform/arap")
+
+
+def cases(quick: bool):
+    from skelbench.cases import ellipsoid_bend
+    from skelbench.data import load
+    from skelbench.dss import simplify
+    from skelbench.rig import build_figure, load_pose
+    from skelbench.shapes import armadillo_346k
+
+    for n_lon, n_lat in ELLIPSOIDS[:2] if quick else ELLIPSOIDS:
+        c = ellipsoid_bend("ellipsoid", n_lon, n_lat, 30.0)
+        yield "ellipsoid", c.mesh, c.rig, c.pose, c.weights
+    if quick:
+        return
+    arm = load("armadillo")
+    rig = build_figure(arm.V, kind="builtin", name="armadillo")
+    pose = load_pose(ROOT / "conf" / "pose" / "armadillo_kick.yaml", rig)
+    for m in [simplify(arm, f) for f in ARMADILLO_FACES] + [arm, armadillo_346k()]:
+        yield "armadillo", m, rig, pose, {"kind": "heat"}
+
+
+def stages(family, mesh, rig, pose, weights, repeats: int) -> list[dict]:
+    from methods.ssd import SSD
+    from methods.variational import Variational
+    from skelbench import extract_skeleton
+    from skelbench.evolution import antigradient, paper_argmin
+    from skelbench.method import Setup
+    from skelbench.metrics import epsilon_stats, self_intersections
+    from skelbench.reconstruction import precompute
+    from skelbench.rig import forward_kinematics
+    from skelbench.skeleton_deformer import ARAP
+    from skelbench.skinning import setup_weights
+
+    rows = []
+    reps = repeats if mesh.n_faces < 100_000 else 1
+
+    def rec(stage, fn, r=reps):
+        t, peak = measure(fn, r)
+        rows.append({"family": family, "stage": stage, "triangles": int(mesh.n_faces), "vertices": int(mesh.n_vertices),
+                     "median_s": t, "peak_mb": peak})
+        print(f"{family:10s} {mesh.n_faces:7d} {stage:28s} {t:9.4f} s {peak:8.1f} MB", flush=True)
+
+    rec("skeleton", lambda: extract_skeleton(mesh, cache=False, progress=False), 1)
+    skel = extract_skeleton(mesh, progress=False)
+    rec("factorisation", lambda: precompute(mesh, skel), min(reps, 2))
+    Wm, Ws = setup_weights(mesh.V, mesh.F, skel.centers, rig, **weights)
+    setup = Setup(mesh, skel, rig, Wm, Ws)
+    var, ssd = Variational(), SSD()
+    sv, ss = var.precompute(setup), ssd.precompute(setup)
+    rec("deform/variational", lambda: var.deform(sv, pose))
+    rec("deform/ssd", lambda: ssd.deform(ss, pose))
+    Sd = setup.deformed_skeleton(pose)
+    X = var.deform(sv, pose)
+    pre, rad = sv["pre"], skel.radii
+    rec("evolution iteration", lambda: X + pre.factor.solve(antigradient(X, Sd, rad, paper_argmin(X, Sd, rad))), 1)
+    rec("metrics", lambda: (epsilon_stats(X, Sd, rad), self_intersections(X, mesh.F)), 1)
+    a = setup.with_deformer(ARAP())
+    st = a.skeleton_state
+    R, t = forward_kinematics(rig, pose)
+    rec("skeleton deform/arap", lambda: a.skeleton_deformer.deform(st, R, t), 1)
+    return rows
+
+
+def fit(df):
+    """Exponent p of t ∝ n^p per (family, stage): least squares on log t against log triangles."""
+    import pandas as pd
+
+    out = []
+    for (fam, stage), g in df.groupby(["family", "stage"], sort=False):
+        g = g[g["median_s"] > 0]
+        if len(g) >= 2:
+            p, _ = np.polyfit(np.log(g["triangles"]), np.log(g["median_s"]), 1)
+            q, _ = np.polyfit(np.log(g["triangles"]), np.log(np.maximum(g["peak_mb"], 1e-3)), 1)
+            out.append({"family": fam, "stage": stage, "time exponent": p, "memory exponent": q,
+                        "triangles": f"{g['triangles'].min()}–{g['triangles'].max()}",
+                        "n^1.2 check": ("meets" if p <= 1.2 else "misses") if stage in PER_POSE else "–"})
+    return pd.DataFrame(out)
+
+
+def plot(df, exps, value: str, label: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fams = list(dict.fromkeys(df["family"]))
+    fig, axes = plt.subplots(1, len(fams), figsize=(6.5 * len(fams), 4.8), squeeze=False)
+    key = "time exponent" if value == "median_s" else "memory exponent"
+    for ax, fam in zip(axes[0], fams):
+        for stage, g in df[df["family"] == fam].groupby("stage", sort=False):
+            e = exps[(exps["family"] == fam) & (exps["stage"] == stage)]
+            lab = f"{stage} (n^{e[key].iloc[0]:.2f})" if len(e) else stage
+            ax.loglog(g["triangles"], g[value], "o-", label=lab)
+        ax.set_title(fam)
+        ax.set_xlabel("triangles")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None) -> Path:
+    import pandas as pd
+
+    from skelbench.atomic import write_text_atomic
+    from skelbench.report import _md_table
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="two small ellipsoids only (a smoke test)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", default=str(OUT))
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for fam, mesh, rig, pose, w in cases(a.quick):
+        rows += stages(fam, mesh, rig, pose, w, 1 if a.quick else a.repeats)
+    df = pd.DataFrame(rows)
+    exps = fit(df)
+    write_text_atomic(out / "scaling.csv", df.to_csv(index=False))
+    write_text_atomic(out / "scaling.json", json.dumps({"rows": rows, "exponents": exps.to_dict("records"),
+                                                         "threads": threads()}, indent=1))
+    plot(df, exps, "median_s", "median seconds", out / "time.png")
+    plot(df, exps, "peak_mb", "peak MB (tracemalloc)", out / "memory.png")
+    wide = df.pivot_table(index=["family", "triangles"], columns="stage", values="median_s", sort=False).reset_index()
+    text = "\n".join([
+        "# Scaling study: time and memory per stage against triangles", "",
+        f"Machine threads: `{json.dumps(threads(), sort_keys=True)}`.  Every number is measured by "
+        "`experiments/scaling/run.py`; medians of repeated runs (one run above 100K triangles).", "",
+        "## Fitted exponents (t ∝ n^p, least squares in log-log)", "", _md_table(exps, ".3g"), "",
+        "Per-pose stages must grow no faster than n^1.2 (issue 6).", "",
+        "## Median seconds per stage", "", _md_table(wide, ".4g"), "",
+        "![time](time.png)", "", "![memory](memory.png)", ""])
+    path = write_text_atomic(out / "report.md", text)
+    print(path)
+    return path
+
+
+if __name__ == "__main__":
+    main()
