@@ -38,13 +38,27 @@ from .segments import group_argmin
 log = logging.getLogger(__name__)
 
 
-def paper_argmin(X: np.ndarray, Sd: np.ndarray, R: np.ndarray) -> np.ndarray:
+def paper_argmin(X: np.ndarray, Sd: np.ndarray, R: np.ndarray, *, kernel: str = "numba") -> np.ndarray:
     """``p(i)`` of eq. (10): argmin_j (|x_i − s_j| − R_j) over j with |x_j − x_i| ≤ R_i, (n,) int64.
 
-    The neighbours within ``R_i`` come from a kd-tree of the current X (rebuilt every call, as
-    the paper does); the candidate lists are flattened and reduced per vertex in one pass.
-    j = i is always a candidate (its distance is 0).
+    The neighbours within ``R_i`` come from a tree over the current X (rebuilt every call, as the
+    paper does).  ``kernel="numba"`` reduces them during the traversal
+    (:func:`skelbench.kernels.radius_argmin_kernel`: no candidate list, parallel over vertices);
+    ``"numpy"`` (the reference) flattens scipy's kd-tree lists and reduces per vertex in one pass —
+    gigabytes at 346K triangles, where the balls hold thousands of vertices.  j = i is always a
+    candidate (its distance is 0).
     """
+    if kernel == "numba":
+        from .kernels import _build_ball_tree, radius_argmin_kernel
+
+        Xc = np.ascontiguousarray(X, dtype=np.float64)
+        order, lo_, hi_, cmin, cmax, _, left, right = _build_ball_tree(Xc, np.zeros(len(Xc)), 16)
+        out = np.empty(len(Xc), np.int64)
+        radius_argmin_kernel(Xc, np.ascontiguousarray(Sd, dtype=np.float64), np.ascontiguousarray(R, dtype=np.float64),
+                             np.ascontiguousarray(R, dtype=np.float64), order, lo_, hi_, cmin, cmax, left, right, out)
+        return out
+    if kernel != "numpy":
+        raise SkelbenchError(f"unknown evolution kernel {kernel!r}; use 'numba' or 'numpy'")
     tree = cKDTree(X)
     lists = tree.query_ball_point(X, R, return_sorted=False, workers=threads.workers())
     counts = np.fromiter((len(c) for c in lists), dtype=np.int64, count=len(X))

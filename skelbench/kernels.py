@@ -243,3 +243,42 @@ def union_f_kernel(Z, C, R, order, lo_, hi_, cmin, cmax, rmax, left, right, init
             top += 2
         f[q] = best
         arg[q] = barg
+
+
+# ---------------------------------------------------------------------------- eq. (10)'s candidates
+@njit(cache=True, parallel=True)
+def radius_argmin_kernel(X, Sd, Rq, Rb, order, lo_, hi_, cmin, cmax, left, right, out):
+    """``p(i)`` of eq. (10): argmin over j with ``|x_j − x_i| ≤ Rq_i`` of ``|x_i − s_j| − Rb_j``,
+    by a traversal of a tree over X (nodes farther than ``Rq_i`` are skipped); no candidate list
+    is materialised.  Ties go to the smaller j; j = i is always a candidate."""
+    for q in prange(X.shape[0]):
+        x0, x1, x2 = X[q, 0], X[q, 1], X[q, 2]
+        r = Rq[q]
+        r2 = r * r
+        dx, dy, dz = x0 - Sd[q, 0], x1 - Sd[q, 1], x2 - Sd[q, 2]
+        best = np.sqrt(dx * dx + dy * dy + dz * dz) - Rb[q]
+        barg = -1  # -1 stands for q itself (numba forbids aliasing the parallel index)
+        stack = np.empty(128, np.int64)
+        stack[0] = 0
+        top = 1
+        while top > 0:
+            top -= 1
+            node = stack[top]
+            if _box_dist(x0, x1, x2, cmin[node], cmax[node]) > r:
+                continue
+            if left[node] < 0:
+                for t in range(lo_[node], hi_[node]):
+                    j = order[t]
+                    ex, ey, ez = X[j, 0] - x0, X[j, 1] - x1, X[j, 2] - x2
+                    if ex * ex + ey * ey + ez * ez > r2:
+                        continue
+                    dx, dy, dz = x0 - Sd[j, 0], x1 - Sd[j, 1], x2 - Sd[j, 2]
+                    v = np.sqrt(dx * dx + dy * dy + dz * dz) - Rb[j]
+                    if v < best or (v == best and j < (q if barg < 0 else barg)):
+                        best = v
+                        barg = j
+                continue
+            stack[top] = left[node]
+            stack[top + 1] = right[node]
+            top += 2
+        out[q] = q if barg < 0 else barg

@@ -200,3 +200,20 @@ def test_the_parallel_kernels_give_the_same_bits_for_any_thread_count(f13):
         set_threads(None)
     np.testing.assert_array_equal(out[0], out[1])
     np.testing.assert_allclose(out[0], reconstruct(pre, p.Sd, kernel="numpy"), atol=1e-12, rtol=0)
+
+
+def test_paper_candidates_kernel_agrees_with_the_kd_tree_lists(f13):
+    """Eq. (10) by the compiled traversal equals scipy's radius lists reduced in numpy (up to ties:
+    the skeletal sheet's coincident poles give equal values; the kernel takes the smaller index)."""
+    from skelbench.evolution import paper_argmin
+
+    p, pre = f13
+    X = reconstruct(pre, p.Sd)
+    R = p.skel.radii
+    a, b = paper_argmin(X, p.Sd, R, kernel="numpy"), paper_argmin(X, p.Sd, R)
+    g = lambda k: np.linalg.norm(X - p.Sd[k], axis=1) - R[k]  # noqa: E731
+    np.testing.assert_allclose(g(b), g(a), atol=1e-15, rtol=0)
+    assert (np.linalg.norm(X[b] - X, axis=1) <= R).all()  # every choice is inside the query ball
+    assert (a == b).mean() > 0.8  # measured 0.83 (ties), 0.99998 on the Armadillo
+    with pytest.raises(Exception, match="unknown evolution kernel"):
+        paper_argmin(X, p.Sd, R, kernel="fortran")
