@@ -129,7 +129,7 @@ def build_gallery(results_dir: str | os.PathLike, out_dir: str | os.PathLike) ->
     write_text_atomic(out / "ssd_vs_arap.csv", comp.to_csv(index=False))
     write_text_atomic(out / "skeleton.csv", sk.to_csv(index=False))
     lines = ["# skelbench gallery: real characters, every method, SSD vs ARAP skeleton deformer", "",
-             f"{len(ok)} finished jobs ({(df['status'] != 'ok').sum()} failed) from `{results_dir}`; every number below "
+             f"{len(ok)} finished jobs ({(df['status'] != 'ok').sum()} failed) from `{_shown(results_dir)}`; every number below "
              "and in the figures is read from the rows (`results.csv`).", "",
              "ε = Σ|f| over the vertices against the deformed skeletal mesh of the same row's skeleton deformer "
              "(so ε of SSD and ARAP rows measure distance to different ball unions); distortions are area-weighted "
@@ -144,6 +144,14 @@ def build_gallery(results_dir: str | os.PathLike, out_dir: str | os.PathLike) ->
     if len(failed):
         lines += ["## Failed jobs", "", _md_table(failed[["shape", "pose", "method", "skeleton_deformer", "error"]]), ""]
     return write_text_atomic(out / "report.md", "\n".join(lines))
+
+
+def _shown(p: Path) -> str:
+    """``p`` relative to the working folder when it lies inside it (a report names no home folder)."""
+    try:
+        return str(p.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(p)
 
 
 def main(argv=None) -> None:

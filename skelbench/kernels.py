@@ -282,3 +282,21 @@ def radius_argmin_kernel(X, Sd, Rq, Rb, order, lo_, hi_, cmin, cmax, left, right
             stack[top + 1] = right[node]
             top += 2
         out[q] = q if barg < 0 else barg
+
+
+# ---------------------------------------------------------------------------- linear blend skinning
+@njit(cache=True, fastmath=False, parallel=True)
+def lbs_kernel(P, W, R, t, out):
+    """``out_i = Σ_b W_ib (R_b p_i + t_b)`` in one pass over the weights (zero weights skipped)."""
+    B = W.shape[1]
+    for i in prange(P.shape[0]):
+        p0, p1, p2 = P[i, 0], P[i, 1], P[i, 2]
+        y0 = y1 = y2 = 0.0
+        for b in range(B):
+            w = W[i, b]
+            if w == 0.0:
+                continue
+            y0 += w * (R[b, 0, 0] * p0 + R[b, 0, 1] * p1 + R[b, 0, 2] * p2 + t[b, 0])
+            y1 += w * (R[b, 1, 0] * p0 + R[b, 1, 1] * p1 + R[b, 1, 2] * p2 + t[b, 1])
+            y2 += w * (R[b, 2, 0] * p0 + R[b, 2, 1] * p1 + R[b, 2, 2] * p2 + t[b, 2])
+        out[i, 0], out[i, 1], out[i, 2] = y0, y1, y2

@@ -13,8 +13,8 @@ the contract tests (tests/test_methods.py) pick it up automatically.
 """
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from functools import cached_property
 

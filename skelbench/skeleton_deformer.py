@@ -42,8 +42,8 @@ class SkeletonDeformer(ABC):
 
 
 class SSD(SkeletonDeformer):
-    """The paper's SSD of the skeletal mesh (:func:`skelbench.skinning.lbs`: one (n, B) × (B, 12)
-    product and a per-vertex affine map; it reads the weights once, unlike libigl's (n, 4B) LBS matrix)."""
+    """The paper's SSD of the skeletal mesh (:func:`skelbench.skinning.lbs`: one compiled pass over
+    the weights, which reads them once, unlike a product with libigl's (n, 4B) LBS matrix)."""
 
     name = "ssd"
 

@@ -132,21 +132,33 @@ def _segments_clear(V, F, A, B) -> np.ndarray:
     return ~(t < L - 2 * eps)
 
 
-def lbs(P, W, R, t) -> np.ndarray:
+def lbs(P, W, R, t, *, kernel: str = "numba") -> np.ndarray:
     """Linear blend skinning ``x'_i = Σ_b W_ib (R_b x_i + t_b)``.
 
     Parameters
     ----------
-    P : (n, 3) rest points; W : (n, B) weights; R : (B, 3, 3), t : (B, 3) bone transforms.
+    P : (n, 3) rest points; W : (n, B) weights; R : (B, 3, 3), t : (B, 3) bone transforms;
+    kernel : ``numba`` (one parallel pass over the weights, :func:`skelbench.kernels.lbs_kernel`)
+        or ``numpy`` (the reference: one (n, B) × (B, 12) product and a per-point affine map).
 
     Returns
     -------
-    (n, 3) float64 — computed as one (n, B) × (B, 12) product and a per-point affine map.
+    (n, 3) float64.
     """
     P = _check_points(P)
     W = np.asarray(W, float)
+    R = np.asarray(R, float)
+    t = np.asarray(t, float)
     if W.shape != (len(P), len(R)):
         raise SkelbenchError(f"weights must be (n, B) = ({len(P)}, {len(R)}), got {W.shape}")
+    if kernel == "numba":
+        from .kernels import lbs_kernel
+
+        out = np.empty((len(P), 3))
+        lbs_kernel(np.ascontiguousarray(P), np.ascontiguousarray(W), np.ascontiguousarray(R), np.ascontiguousarray(t), out)
+        return out
+    if kernel != "numpy":
+        raise SkelbenchError(f"unknown LBS kernel {kernel!r}; use 'numba' or 'numpy'")
     A = W @ np.concatenate([R.reshape(len(R), 9), t], axis=1)  # (n, 12)
     M = A[:, :9].reshape(-1, 3, 3)
     return np.einsum("nij,nj->ni", M, P) + A[:, 9:]

@@ -44,7 +44,7 @@ def test_quick_scaling_study_writes_exponents(tmp_path):
     d = json.loads((tmp_path / "scaling.json").read_text())
     stages = {e["stage"] for e in d["exponents"]}
     assert {"skeleton", "factorisation", "deform/variational", "deform/ssd", "evolution iteration", "metrics",
-            "skeleton deform/arap"} <= stages
+            "skeleton deform/arap", "evolution iteration (exact candidates)"} <= stages
     assert all(np.isfinite(e["time exponent"]) for e in d["exponents"])
     assert {row["triangles"] for row in d["rows"]} == {4900, 19600}
     for f in ("time.png", "memory.png", "report.md", "scaling.csv"):

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import importlib
 
+import numpy as np
 import pytest
 
 from conftest import ROOT, have_data
@@ -50,6 +51,10 @@ def test_every_rig_builds_a_figure_and_weights(rig):
     skel = extract_skeleton(mesh)
     W_mesh, W_skel = setup_weights(mesh.V, mesh.F, skel.centers, r, **to_dict(cfg.rig.weights))
     assert W_mesh.shape == (mesh.n_vertices, r.n_bones) and W_skel.shape == W_mesh.shape
+    np.testing.assert_allclose(W_mesh.sum(axis=1), 1.0, atol=1e-12)
+    # every bone of a character's figure leads somewhere (measured min over bones: Homer 0.40,
+    # dragon 0.46, horse 0.40)
+    assert W_mesh.max(axis=0).min() > 0.3, r.names[int(W_mesh.max(axis=0).argmin())]
 
 
 @pytest.mark.parametrize("pose", entries("pose"))

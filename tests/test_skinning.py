@@ -77,3 +77,15 @@ def test_lbs_matrix_equals_lbs(ell):
     R = np.stack([np.eye(3), Q * np.sign(np.linalg.det(Q))])
     t = np.array([[0.0, 0, 0], [1.0, -2.0, 0.5]])
     np.testing.assert_allclose(lbs_matrix(m.V, W) @ stack_transforms(R, t), lbs(m.V, W, R, t), atol=1e-13)
+
+
+def test_lbs_kernels_agree_and_skip_nothing_that_matters(ell):
+    m, rig = ell
+    W = point_weights(m.V, rig, "logistic", width=0.5)
+    W[:5] = 0.0
+    W[:5, 0] = 1.0  # rows with exact zeros: the compiled pass skips them
+    R, t = forward_kinematics(rig, Pose.from_spec(rig, {"bones": {"right": {"axis": [0, 1, 1], "angle_deg": 70}},
+                                                         "translation": [0.3, -1, 2]}))
+    np.testing.assert_allclose(lbs(m.V, W, R, t), lbs(m.V, W, R, t, kernel="numpy"), atol=1e-13, rtol=0)
+    with pytest.raises(Exception, match="unknown LBS kernel"):
+        lbs(m.V, W, R, t, kernel="cuda")

@@ -29,7 +29,8 @@ from benchmarks.__main__ import measure, threads  # noqa: E402
 OUT = ROOT / "reports" / "scaling"
 ELLIPSOIDS = [(70, 36), (140, 71), (280, 141), (590, 297)]  # 4.9K, 19.6K, 78.4K, 349K triangles
 ARMADILLO_FACES = [5000, 20000]  # decimations; then the 86K mesh and its 346K subdivision
-PER_POSE = ("deform/variational", "deform/ssd", "skeleton deform/arap")
+PER_POSE = ("deform/variational", "deform/ssd", "skeleton deform/arap", "evolution iteration",
+            "evolution iteration (exact candidates)")
 
 
 def cases(quick: bool):
@@ -55,7 +56,7 @@ def stages(family, mesh, rig, pose, weights, repeats: int) -> list[dict]:
     from methods.ssd import SSD
     from methods.variational import Variational
     from skelbench import extract_skeleton
-    from skelbench.evolution import antigradient, paper_argmin
+    from skelbench.evolution import antigradient, exact_argmin, paper_argmin
     from skelbench.method import Setup
     from skelbench.metrics import epsilon_stats, self_intersections
     from skelbench.reconstruction import precompute
@@ -85,6 +86,8 @@ def stages(family, mesh, rig, pose, weights, repeats: int) -> list[dict]:
     X = var.deform(sv, pose)
     pre, rad = sv["pre"], skel.radii
     rec("evolution iteration", lambda: X + pre.factor.solve(antigradient(X, Sd, rad, paper_argmin(X, Sd, rad))), 1)
+    rec("evolution iteration (exact candidates)",
+        lambda: X + pre.factor.solve(antigradient(X, Sd, rad, exact_argmin(X, Sd, rad))), 1)
     rec("metrics", lambda: (epsilon_stats(X, Sd, rad), self_intersections(X, mesh.F)), 1)
     a = setup.with_deformer(ARAP())
     st = a.skeleton_state
@@ -162,7 +165,11 @@ def main(argv=None) -> Path:
         f"Machine threads: `{json.dumps(threads(), sort_keys=True)}`.  Every number is measured by "
         "`experiments/scaling/run.py`; medians of repeated runs (one run above 100K triangles).", "",
         "## Fitted exponents (t ∝ n^p, least squares in log-log)", "", _md_table(exps, ".3g"), "",
-        "Per-pose stages must grow no faster than n^1.2 (issue 6).", "",
+        "Per-pose stages must grow no faster than n^1.2 (issue 6).  Eq. (10)'s candidates (the vertices "
+        "within R_i of x_i) grow in number as (R_i / edge length)² ∝ n on a fixed shape, so the paper's "
+        "evolution iteration is superlinear by construction; `method.candidates=exact` (the nearest ball by "
+        "branch and bound) is the n log n alternative, measured beside it.  Peak memory is the numpy/Python "
+        "heap (tracemalloc): the C++ libraries' own buffers (Qhull, cholespy) are not in it.", "",
         "## Median seconds per stage", "", _md_table(wide, ".4g"), "",
         "![time](time.png)", "", "![memory](memory.png)", ""])
     path = write_text_atomic(out / "report.md", text)
