@@ -11,8 +11,11 @@ skeleton → a bare ``scipy.spatial.Delaunay`` of the same points; factorisation
 factor of the same matrix; per-pose deform → one bare 3-RHS solve of the same factor (variational)
 or one LBS matrix product (the skinning-type methods); evolution iteration → one solve plus the
 kd-tree build and radius query of eq. (10); metrics → one 1-NN kd-tree query of the points on the
-centres; DSS decode → one sparse product with the subdivision matrix.  Not a test: nothing here
-asserts on time.
+centres; DSS decode → one sparse product with the subdivision matrix.  A stage and its limit
+kernel are timed in alternating blocks (:func:`measure_pair`), so a slow spell of a shared
+machine hits both sides of the ratio.  Peers (libigl ARAP one iteration / to convergence, libigl LBS) and the
+ARAP skeleton deformer against the paper's SSD are extra records (:func:`peers`).  Not a test:
+nothing here asserts on time.
 """
 from __future__ import annotations
 
@@ -45,6 +48,32 @@ def measure(fn, repeats: int) -> tuple[float, float]:
     return statistics.median(ts), peak
 
 
+def measure_pair(fn, base_fn, repeats: int, rounds: int = 3) -> tuple[float, float, float]:
+    """Medians of ``fn`` and of its baseline, timed in alternating blocks (``rounds`` × [one
+    untimed warm-up, then ``repeats`` runs] of each), so that a slow spell of a shared machine
+    hits both sides; blocks, not single calls, because switching between numba's and the BLAS
+    thread pools call by call costs milliseconds that neither side pays in use.  Stages slower
+    than a second get one round.  Also ``fn``'s peak heap (MB)."""
+    ts, tb = [], []
+    t = time.perf_counter()
+    fn()
+    if time.perf_counter() - t > 1.0:
+        rounds = 1
+    for r in range(rounds):
+        for f, out in ((fn, ts), (base_fn, tb)):
+            if r > 0 or f is base_fn:
+                f()  # the untimed warm-up of each block (fn's first one is above)
+            for _ in range(repeats):
+                t = time.perf_counter()
+                f()
+                out.append(time.perf_counter() - t)
+    tracemalloc.start()
+    fn()
+    peak = tracemalloc.get_traced_memory()[1] / 2**20
+    tracemalloc.stop()
+    return statistics.median(ts), statistics.median(tb), peak
+
+
 def suite(name: str, mesh, rig, pose, weights: dict, repeats: int, dss_faces: int, dss_levels: int,
           homotopy: bool = True) -> list[dict]:
     import cholespy
@@ -68,12 +97,11 @@ def suite(name: str, mesh, rig, pose, weights: dict, repeats: int, dss_faces: in
     out = []
 
     def rec(stage, fn, baseline, base_fn, reps=repeats):
-        t, peak = measure(fn, reps)
-        tb, _ = measure(base_fn, reps)
+        t, tb, peak = measure_pair(fn, base_fn, reps)
         out.append({"stage": stage, "mesh": name, "triangles": int(mesh.n_faces), "median_s": t, "peak_mb": peak,
                     "baseline": baseline, "baseline_s": tb, "ratio": t / tb if tb > 0 else None})
 
-    skel_reps = max(1, min(repeats, 3))
+    skel_reps = repeats if mesh.n_faces < 100_000 else max(1, min(repeats, 3))
     rec("skeleton", lambda: extract_skeleton(mesh, cache=False, progress=False), "bare Delaunay",
         lambda: Delaunay(mesh.V), skel_reps)
     skel = extract_skeleton(mesh, progress=False)

@@ -65,7 +65,8 @@ def stages(family, mesh, rig, pose, weights, repeats: int) -> list[dict]:
     from skelbench.skinning import setup_weights
 
     rows = []
-    reps = repeats if mesh.n_faces < 100_000 else 1
+    reps = repeats if mesh.n_faces < 100_000 else 1  # the one-time stages: one run above 100K
+    pose_reps = max(repeats, 5)  # per-pose stages are cheap: always a median of several
 
     def rec(stage, fn, r=reps):
         t, peak = measure(fn, r)
@@ -80,8 +81,8 @@ def stages(family, mesh, rig, pose, weights, repeats: int) -> list[dict]:
     setup = Setup(mesh, skel, rig, Wm, Ws)
     var, ssd = Variational(), SSD()
     sv, ss = var.precompute(setup), ssd.precompute(setup)
-    rec("deform/variational", lambda: var.deform(sv, pose))
-    rec("deform/ssd", lambda: ssd.deform(ss, pose))
+    rec("deform/variational", lambda: var.deform(sv, pose), pose_reps)
+    rec("deform/ssd", lambda: ssd.deform(ss, pose), pose_reps)
     Sd = setup.deformed_skeleton(pose)
     X = var.deform(sv, pose)
     pre, rad = sv["pre"], skel.radii
@@ -163,12 +164,14 @@ def main(argv=None) -> Path:
     text = "\n".join([
         "# Scaling study: time and memory per stage against triangles", "",
         f"Machine threads: `{json.dumps(threads(), sort_keys=True)}`.  Every number is measured by "
-        "`experiments/scaling/run.py`; medians of repeated runs (one run above 100K triangles).", "",
+        "`experiments/scaling/run.py`; medians of repeated runs (per-pose stages at least 5; the one-time "
+        "stages once above 100K triangles).", "",
         "## Fitted exponents (t ∝ n^p, least squares in log-log)", "", _md_table(exps, ".3g"), "",
         "Per-pose stages must grow no faster than n^1.2 (issue 6).  Eq. (10)'s candidates (the vertices "
         "within R_i of x_i) grow in number as (R_i / edge length)² ∝ n on a fixed shape, so the paper's "
         "evolution iteration is superlinear by construction; `method.candidates=exact` (the nearest ball by "
-        "branch and bound) is the n log n alternative, measured beside it.  Peak memory is the numpy/Python "
+        "branch and bound, measured beside it) grows more slowly but is superlinear too: the denser the "
+        "balls along the medial axis, the more of them the bound cannot prune.  Peak memory is the numpy/Python "
         "heap (tracemalloc): the C++ libraries' own buffers (Qhull, cholespy) are not in it.", "",
         "## Median seconds per stage", "", _md_table(wide, ".4g"), "",
         "![time](time.png)", "", "![memory](memory.png)", ""])
