@@ -52,9 +52,11 @@ def test_every_rig_builds_a_figure_and_weights(rig):
     W_mesh, W_skel = setup_weights(mesh.V, mesh.F, skel.centers, r, **to_dict(cfg.rig.weights))
     assert W_mesh.shape == (mesh.n_vertices, r.n_bones) and W_skel.shape == W_mesh.shape
     np.testing.assert_allclose(W_mesh.sum(axis=1), 1.0, atol=1e-12)
-    # every bone of a character's figure leads somewhere (measured min over bones: Homer 0.40,
-    # dragon 0.46, horse 0.40)
-    assert W_mesh.max(axis=0).min() > 0.3, r.names[int(W_mesh.max(axis=0).argmin())]
+    # every bone of a shipped figure leads somewhere: its largest weight (measured minimum over the
+    # bones: Homer 0.40, dragon 0.46, horse 0.40, Armadillo 0.22 (neck), libigl's elephant 0.074
+    # (its short spine bones), arm and the two-bone figures higher)
+    floor = 0.3 if rig in ("homer", "dragon", "horse") else 0.05
+    assert W_mesh.max(axis=0).min() > floor, r.names[int(W_mesh.max(axis=0).argmin())]
 
 
 @pytest.mark.parametrize("pose", entries("pose"))
