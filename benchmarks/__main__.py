@@ -41,11 +41,17 @@ def measure(fn, repeats: int) -> tuple[float, float]:
         t = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t)
+    return statistics.median(ts), peak_mb(fn)
+
+
+def peak_mb(fn) -> float:
+    """Peak of the numpy/Python heap (MB, tracemalloc) during one more run of ``fn``."""
     tracemalloc.start()
-    fn()
-    peak = tracemalloc.get_traced_memory()[1] / 2**20
-    tracemalloc.stop()
-    return statistics.median(ts), peak
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1] / 2**20
+    finally:
+        tracemalloc.stop()
 
 
 def measure_pair(fn, base_fn, repeats: int, rounds: int = 3) -> tuple[float, float, float]:
@@ -67,11 +73,7 @@ def measure_pair(fn, base_fn, repeats: int, rounds: int = 3) -> tuple[float, flo
                 t = time.perf_counter()
                 f()
                 out.append(time.perf_counter() - t)
-    tracemalloc.start()
-    fn()
-    peak = tracemalloc.get_traced_memory()[1] / 2**20
-    tracemalloc.stop()
-    return statistics.median(ts), statistics.median(tb), peak
+    return statistics.median(ts), statistics.median(tb), peak_mb(fn)
 
 
 def suite(name: str, mesh, rig, pose, weights: dict, repeats: int, dss_faces: int, dss_levels: int,

@@ -165,6 +165,12 @@ def epsilon_stats(points, centers, radii, *, scale: float | None = None) -> dict
     f = union_f(points, centers, radii)
     if scale is None:
         scale = bbox_diagonal(points) if len(f) else 1.0
+    return epsilon_of(f, scale)
+
+
+def epsilon_of(f: np.ndarray, scale: float) -> dict:
+    """The dict of :func:`epsilon_stats` from values ``f`` (q,) of eq. (6) already computed."""
+    f = np.asarray(f, dtype=np.float64)
     if not (scale > 0):
         raise SkelbenchError(f"scale must be > 0, got {scale}")
     a = np.abs(f)

@@ -11,7 +11,7 @@ import numpy as np
 
 from .errors import SkelbenchError
 from .method import Method, Setup
-from .metrics import (area_distortion, detail_error, epsilon_stats, metric_distortion, self_intersection_pairs,
+from .metrics import (area_distortion, detail_error, epsilon_of, metric_distortion, self_intersection_pairs,
                       self_intersection_report, thickness_error, union_f, volume_change)
 from .rig import Pose
 
@@ -45,7 +45,7 @@ def deform_and_measure(setup: Setup, method: Method, pose: Pose, *, rest_pairs: 
     si = self_intersection_report(V, mesh.F, rest_pairs)
     thick = thickness_error(V, Sd, R, scale=mesh.bbox_diagonal)
     row = {
-        **epsilon_stats(V, Sd, R, scale=mesh.bbox_diagonal),
+        **epsilon_of(f, mesh.bbox_diagonal),  # f computed once above
         **si, "self_intersections_rest": int(len(rest_pairs)),
         **thick, "thickness_error": thick["thickness_rel"],
         "volume_change": volume_change(mesh.V, V, mesh.F),
