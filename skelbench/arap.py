@@ -122,15 +122,16 @@ def precompute(V0, F, b, *, weights: str = "cotan", floor: float = 1e-3, mu: flo
     free = np.flatnonzero(is_free)
     if len(free) == 0:
         raise SkelbenchError("ARAP: every vertex is constrained; nothing to solve (narrow the capsule)")
+    L_free = L[free]
     try:
-        factor = factorize(L[free][:, free], backend=backend)
+        factor = factorize(L_free[:, free], backend=backend)
     except SkelbenchError as e:
         raise SkelbenchError(f"ARAP: {e} — a part of the mesh holds no constrained vertex "
                              "(add a handle there or widen the capsule)") from None
     E0 = V0[I] - V0[J]
     scatter = sp.csr_matrix((np.ones(len(I)), (I, np.arange(len(I)))), shape=(n, len(I)))
     sigma = scatter @ (ww * np.einsum("md,md->m", E0, E0))
-    return ARAP(V0, b, free, I, J, ww, E0, scatter, L[free][:, b].tocsr(), factor, sigma, float(mu))
+    return ARAP(V0, b, free, I, J, ww, E0, scatter, L_free[:, b].tocsr(), factor, sigma, float(mu))
 
 
 def closest_rotations(C: np.ndarray) -> np.ndarray:

@@ -110,10 +110,8 @@ class ARAP(SkeletonDeformer):
         S0 = setup.skel.centers
         idx, bone = bone_handles(S0, setup.rig, capsule=self.capsule, joint_gap=self.joint_gap)
         problem = arap.precompute(S0, setup.mesh.F, idx, weights=self.weights, mu=self.mu, backend=self.backend)
-        order = np.searchsorted(problem.b, idx)  # problem.b is sorted
-        handle_bone = np.empty(len(idx), dtype=np.int64)
-        handle_bone[order] = bone
-        return {"problem": problem, "bone": handle_bone, "W": np.ascontiguousarray(setup.W_skel, dtype=np.float64)}
+        # bone_handles gives sorted, unique indices, which arap.precompute keeps as they are
+        return {"problem": problem, "bone": bone, "W": np.ascontiguousarray(setup.W_skel, dtype=np.float64)}
 
     def deform(self, state, R, t):
         a: arap.ARAP = state["problem"]
