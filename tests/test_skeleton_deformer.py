@@ -343,7 +343,8 @@ def test_compiled_pose_start_equals_ssd_and_the_svd_prior(posed):
     X0, Q, q = np.empty((n, 3)), np.empty((n, 3, 3)), np.empty((n, 4))
     pose_start_kernel(st["V0_int"], st["W_int"], np.ascontiguousarray(R), np.ascontiguousarray(t), qb,
                       np.where(qb @ qb.T < 0, -1.0, 1.0), st["dominant_int"], X0, Q, q)
-    np.testing.assert_array_equal(X0, lbs(setup.skel.centers, setup.W_skel, R, t)[p])  # lbs_kernel's arithmetic
+    # (Σ W R) p + Σ W t, not Σ W (R p + t): equal to rounding (the rest coordinates are O(1))
+    np.testing.assert_allclose(X0, lbs(setup.skel.centers, setup.W_skel, R, t)[p], atol=1e-13 * setup.mesh.bbox_diagonal, rtol=0)
     Qn, _ = SkeletalARAP(kernel="numpy").prior(st, R)
     np.testing.assert_allclose(Q, Qn[p], atol=1e-12, rtol=0)
     np.testing.assert_allclose(np.abs(np.einsum("nk,nk->n", q, matrix_quaternions(Q))), 1.0, atol=1e-12)

@@ -168,12 +168,15 @@ def precompute(V0, F, b, *, weights: str = "cotan", floor: float = 1e-3, mu: flo
     inv[perm] = np.arange(n)
     Ii, Ji = inv[I], inv[J]
     o = np.lexsort((Ji, Ii))  # CSR order: by (i, j), internal numbering
-    indptr = np.r_[0, np.cumsum(np.bincount(Ii, minlength=n))].astype(np.int64)
+    # 32-bit indices where they fit (always, short of 2³¹ directed edges): the compiled passes read
+    # them every iteration, and half the bytes is less memory traffic beside the solve's
+    ix = np.int32 if len(I) < 2**31 - 1 else np.int64
+    indptr = np.r_[0, np.cumsum(np.bincount(Ii, minlength=n))].astype(ix)
     Io, Jo = Ii[o], Ji[o]
     rev = np.searchsorted(Io * n + Jo, Jo * n + Io)  # edge k = (i, j) ↔ rev[k] = (j, i)
     return ARAP(V0, b, free, I, J, ww, E0, scatter, L_free[:, b].tocsr(), factor, sigma, float(mu),
-                indptr, np.ascontiguousarray(Jo), np.ascontiguousarray(ww[o]), np.ascontiguousarray(E0[o]),
-                rev.astype(np.int64), perm, np.ascontiguousarray(inv[free]), np.ascontiguousarray((float(mu) * sigma)[perm]),
+                indptr, np.ascontiguousarray(Jo, dtype=ix), np.ascontiguousarray(ww[o]), np.ascontiguousarray(E0[o]),
+                rev.astype(ix), perm, np.ascontiguousarray(inv[free], dtype=ix), np.ascontiguousarray((float(mu) * sigma)[perm]),
                 float(np.linalg.norm(V0.max(0) - V0.min(0))) or 1.0, np.ascontiguousarray(ww[o, None] * E0[o]))
 
 
@@ -268,16 +271,23 @@ def solve(a: ARAP, bc: np.ndarray, X0: np.ndarray, *, Q: np.ndarray | None = Non
 
 
 def solve_internal(a: ARAP, bc: np.ndarray, X: np.ndarray, prior: np.ndarray, q: np.ndarray, *, iterations: int = 10,
-                   tol: float = 1e-6, energies: bool = False) -> tuple[np.ndarray, dict]:
+                   tol: float = 1e-6, energies: bool = False, scratch: dict | None = None) -> tuple[np.ndarray, dict]:
     """The compiled iterations of :func:`solve` on arrays in the internal numbering (``a.perm``):
     X (n, 3) the start with the constrained vertices already at ``bc`` (overwritten with the
     result), prior (n, 3, 3) the prior rotations, q (n, 4) their quaternions (the warm start,
     updated).  For callers that keep their per-vertex data in that numbering (the skeleton
-    deformer): no gather or scatter per pose.  Returns ``(X, info)`` as :func:`solve`."""
+    deformer): no gather or scatter per pose.  Without ``energies`` the local step after the last
+    global step is skipped (its rotations would feed only another global step) and q is then left
+    at the last local step's.  ``scratch``: a dict in which the per-edge and per-row work arrays
+    are kept from call to call (a caller posing the same problem again: tens of MB at 346K whose
+    fresh pages would be faulted in and zeroed every pose).  Returns ``(X, info)`` as :func:`solve`."""
     R = np.empty((len(X) if energies else 1, 3, 3))
-    U = np.empty((len(a.nbr), 3))  # R_i w_ij (p_i − p_j) per directed edge, for the right-hand side
+    scratch = {} if scratch is None else scratch
+    if "U" not in scratch:
+        scratch["U"] = np.empty((len(a.nbr), 3))  # R_i w_ij (p_i − p_j) per directed edge, for the right-hand side
+        scratch["rhs"] = np.empty((len(a.free), 3))
+    U, rhs = scratch["U"], scratch["rhs"]
     rhs_c = a.L_fc @ bc  # the constrained columns' share of the right-hand side, once per pose
-    rhs = np.empty((len(a.free), 3))
     wE0 = a.wE0c
     local_step_kernel(X, a.indptr, a.nbr, wE0, a.musig_int, prior, q, R, U, energies)
     e0 = energy_numba(a, X, R) if energies else np.nan
@@ -286,9 +296,11 @@ def solve_internal(a: ARAP, bc: np.ndarray, X: np.ndarray, prior: np.ndarray, q:
         rhs_kernel(U, a.indptr, a.rev, a.free_int, rhs_c, rhs)
         Xf = a.factor.solve(rhs)
         move = update_kernel(X, Xf, a.free_int)
+        converged = move < tol * a.diag
+        if (converged or it == iterations) and not energies:
+            break  # the last local step's rotations would feed only a next global step (or the energy)
         local_step_kernel(X, a.indptr, a.nbr, wE0, a.musig_int, prior, q, R, U, energies)
-        if move < tol * a.diag:
-            converged = True
+        if converged:
             break
     info = {"iterations": it, "converged": converged, "move": float(move / a.diag)}
     if energies:
@@ -611,7 +623,9 @@ def energy_numba(a: ARAP, X: np.ndarray, R: np.ndarray) -> float:
 
 @njit(cache=True)
 def update_kernel(X, Xf, free):
-    """``X[free] = Xf``, returning the largest coordinate move (the stopping test)."""
+    """``X[free] = Xf``, returning the largest coordinate move (the stopping test).  Serial: the
+    free rows scatter over X in the factor's order, and two threads writing rows of one cache line
+    cost more than the pass (measured: 0.8 ms serial, 12 ms parallel at 346K)."""
     m = 0.0
     for r in range(free.shape[0]):
         i = free[r]

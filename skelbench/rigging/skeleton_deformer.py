@@ -150,17 +150,24 @@ class SkeletalARAP(SkeletonDeformer):
         if self.kernel == "numba":
             # one compiled pass over the weights: the SSD start, the prior rotations and their
             # quaternions, in the solver's numbering; then the iterations; then back
+            # the work arrays (X, Q, q and the solver's, 60 MB at 346K) are the state's, reused pose
+            # after pose: every value in them is written before it is read.  Taken out while in use,
+            # so that a second thread posing the same state meanwhile allocates its own
+            scratch = state.pop("scratch", None) or {}
             n = len(a.V0)
+            if "X" not in scratch:
+                scratch.update(X=np.empty((n, 3)), Q=np.empty((n, 3, 3)), q=np.empty((n, 4)))
+            X, Q, q = scratch["X"], scratch["Q"], scratch["q"]
             R = np.ascontiguousarray(R, dtype=np.float64)
             qb = matrix_quaternions(R)
             sign = np.where(qb @ qb.T < 0, -1.0, 1.0)
-            X, Q, q = np.empty((n, 3)), np.empty((n, 3, 3)), np.empty((n, 4))
             pose_start_kernel(state["V0_int"], state["W_int"], R, np.ascontiguousarray(t, dtype=np.float64), qb, sign,
                               state["dominant_int"], X, Q, q)
             X[state["b_int"]] = bc
-            Xi, info = arap.solve_internal(a, bc, X, Q, q, iterations=self.iterations, tol=self.tol)
+            Xi, info = arap.solve_internal(a, bc, X, Q, q, iterations=self.iterations, tol=self.tol, scratch=scratch)
             X = np.empty_like(Xi)
             X[a.perm] = Xi
+            state["scratch"] = scratch
             if not np.isfinite(X).all():
                 raise SkelbenchError("ARAP produced NaN/Inf positions (a degenerate mesh the weights did not tame)")
         else:
@@ -175,8 +182,10 @@ class SkeletalARAP(SkeletonDeformer):
 # ---------------------------------------------------------------------------- compiled kernels (numba)
 @njit(cache=True, parallel=True)
 def pose_start_kernel(P, W, R, t, qb, sign, dominant, X0, Q, q):
-    """Per vertex, in one pass over its weights: the SSD start ``X0_i = Σ_b W_ib (R_b p_i + t_b)``
-    (:func:`skelbench.rigging.skinning.lbs_kernel`'s arithmetic), the prior ``Q_i`` = the rotation
+    """Per vertex, in one pass over its weights: the SSD start ``X0_i = Σ_b W_ib (R_b p_i + t_b)``,
+    computed as ``(Σ_b W_ib R_b) p_i + Σ_b W_ib t_b`` (the blend ``M`` is the prior's input anyway:
+    12 products per bone instead of 21, equal to :func:`skelbench.rigging.skinning.lbs` to
+    rounding), the prior ``Q_i`` = the rotation
     nearest to ``Σ_b W_ib R_b`` (:func:`skelbench.rigging.arap.polar_rotation`, from the QLERP guess
     ``normalize(Σ_b W_ib sign_db q_b)``, d the dominant bone) and its quaternion ``q_i``.  The
     reference is :meth:`SkeletalARAP.prior` with ``kernel="numpy"`` and :func:`lbs`."""
@@ -185,7 +194,6 @@ def pose_start_kernel(P, W, R, t, qb, sign, dominant, X0, Q, q):
     for ch in prange((n + 511) // 512):
         M = np.empty((3, 3))  # one buffer per chunk of vertices
         for i in range(ch * 512, min(n, (ch + 1) * 512)):
-            p0, p1, p2 = P[i, 0], P[i, 1], P[i, 2]
             y0 = y1 = y2 = 0.0
             M[:] = 0.0
             a0 = a1 = a2 = a3 = 0.0
@@ -194,9 +202,9 @@ def pose_start_kernel(P, W, R, t, qb, sign, dominant, X0, Q, q):
                 w = W[i, b]
                 if w == 0.0:
                     continue
-                y0 += w * (R[b, 0, 0] * p0 + R[b, 0, 1] * p1 + R[b, 0, 2] * p2 + t[b, 0])
-                y1 += w * (R[b, 1, 0] * p0 + R[b, 1, 1] * p1 + R[b, 1, 2] * p2 + t[b, 1])
-                y2 += w * (R[b, 2, 0] * p0 + R[b, 2, 1] * p1 + R[b, 2, 2] * p2 + t[b, 2])
+                y0 += w * t[b, 0]
+                y1 += w * t[b, 1]
+                y2 += w * t[b, 2]
                 for r in range(3):
                     for c in range(3):
                         M[r, c] += w * R[b, r, c]
@@ -205,7 +213,10 @@ def pose_start_kernel(P, W, R, t, qb, sign, dominant, X0, Q, q):
                 a1 += ws * qb[b, 1]
                 a2 += ws * qb[b, 2]
                 a3 += ws * qb[b, 3]
-            X0[i, 0], X0[i, 1], X0[i, 2] = y0, y1, y2
+            p0, p1, p2 = P[i, 0], P[i, 1], P[i, 2]
+            X0[i, 0] = M[0, 0] * p0 + M[0, 1] * p1 + M[0, 2] * p2 + y0
+            X0[i, 1] = M[1, 0] * p0 + M[1, 1] * p1 + M[1, 2] * p2 + y1
+            X0[i, 2] = M[2, 0] * p0 + M[2, 1] * p1 + M[2, 2] * p2 + y2
             nq = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3)
             q[i, 0], q[i, 1], q[i, 2], q[i, 3] = a0 / nq, a1 / nq, a2 / nq, a3 / nq
             arap.polar_rotation(M, q[i], Q[i])
