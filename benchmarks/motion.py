@@ -1,10 +1,14 @@
 """Frame rates of motion sequences (issue 15): frames per second per method, deformation alone and
 with the metrics, and a frame's cost against a single pose's of the same setup in the same run.
 
-A frame is the skeleton deformer and the method's deform (the sequence job's ``t_frame_s``,
-median over the frames); its baseline is the single-pose job's steady-state ``t_skeleton_deform_s
-+ t_deform_s`` at the sequence's middle frame — "a frame of a sequence costs what a single pose
-costs": nothing recomputed per frame that a pose does not need.
+A frame is the skeleton deformer and the method's deform (the sequence job's ``t_frame_s``); its
+baseline is the same pose run as a single pose, timed as the single-pose job times it (steady
+state: :func:`skelbench.harness.timing.measure` of ``deform_skeleton`` and of the method's
+deform), for a sample of the sequence's own frames; the ratio is the median over those frames
+of frame / single pose (a frame is timed once, a single pose is a median: the median of the ratios
+is not swayed by one frame a context switch or a cold cache hit) — "a frame of a sequence costs
+what a single pose costs": nothing recomputed per frame that a pose does not need.  Frame by frame and not one middle pose, because an iterative method's work differs from
+pose to pose (the flow stops after 2 to 50 iterations).
 """
 from __future__ import annotations
 
@@ -19,25 +23,58 @@ def _motion(name: str, fps: float | None) -> dict:
     return {**spec, "_name_": name}
 
 
+#: frames of each sequence timed again as single poses (evenly spaced, the first and last included)
+SAMPLE_FRAMES = 9
+
+
+def single_pose_s(job, method, state, pose, repeats: int = 5) -> float:
+    """Steady-state seconds of ``pose`` as :meth:`skelbench.harness.job.Job.run` times a single pose:
+    the skeleton deformer's and the method's deform (and DSS's decode) medians; ``state`` is
+    ``method.precompute`` of the job's setup."""
+    from skelbench.harness.timing import measure
+
+    prep = job.prepare()
+    setup = prep.setup
+    sk = measure(lambda: setup.deform_skeleton(pose), repeats, job.min_block_s).median_s
+    setup.deformed_skeleton(pose)  # the method reads S^d from the setup, as in a single-pose job
+    dfm = measure(lambda: method.deform_verbose(state, pose), repeats, job.min_block_s)
+    dec = 0.0
+    if prep.dss is not None:
+        V = dfm.value[0]
+        dec = measure(lambda: prep.dss.decode(V), repeats, job.min_block_s).median_s
+    return sk + dfm.median_s + dec
+
+
 def frame_rates(label: str, shape: str, rig: str, motion: str, methods, *, fps: float | None = None,
                 dss: str | None = None) -> list[dict]:
-    """One record per method: ``median_s`` a frame, ``baseline_s`` a single pose, and the rates."""
+    """One record per method: ``median_s`` a frame (the median over the sequence), ``ratio`` the
+    median over the sampled frames of their time over the same pose's as a single pose
+    (``baseline_s``: the single poses' median), and the rates."""
+    import numpy as np
+
     import skelbench
-    from skelbench.rigging.motion import load_motion
+    from skelbench.harness.job import Job
 
     spec = _motion(motion, fps)
     out = []
     for m in methods:
         seq = skelbench.run(shape=shape, rig=rig, motion=spec, method=m, dss=dss, repeats=1)
-        setup = skelbench.build_setup(shape=shape, rig=rig, dss=dss)
-        mid = load_motion(setup.rig, {k: v for k, v in spec.items() if k != "_name_"}).pose(seq.row["frames"] // 2)
-        one = skelbench.run(shape=shape, rig=rig, pose=mid, method=m, dss=dss, repeats=5).row
+        T = int(seq.row["frames"])
+        ks = np.unique(np.linspace(0, T - 1, min(T, SAMPLE_FRAMES)).round().astype(int))
+        job = Job.resolve(shape=shape, rig=rig, motion=spec, method=m, dss=dss)
+        setup = job.prepare().setup
+        poses = job.build_motion(setup.rig).poses()
+        method = job.build_method()
+        state = method.precompute(setup)
+        single = np.array([single_pose_s(job, method, state, poses[k]) for k in ks])
+        framed = seq.frames["t_frame_s"].to_numpy()[ks]
         frame = seq.row["frame_time_median_s"]
-        pose = one["t_skeleton_deform_s"] + one["t_deform_s"] + (one.get("t_dss_decode_s") or 0.0)
         metrics = seq.row["t_metrics_s"]
         out.append({"stage": f"frame/{m}", "mesh": label, "triangles": int(seq.row["triangles"]), "median_s": frame,
-                    "peak_mb": 0.0, "baseline": "single pose of the same setup (skeleton deform + deform)",
-                    "baseline_s": pose, "ratio": frame / pose if pose > 0 else None, "frames": int(seq.row["frames"]),
+                    "peak_mb": 0.0, "baseline": f"the same poses as single poses ({len(ks)} of the frames; "
+                                                "skeleton deform + deform, steady state)",
+                    "baseline_s": float(np.median(single)), "ratio": float(np.median(framed / single)),
+                    "frames": T, "frames_sampled": len(ks),
                     "fps_deform": 1.0 / frame, "fps_with_metrics": 1.0 / (frame + metrics),
                     "frame_time_p95_s": seq.row["frame_time_p95_s"], "motion": motion, "dss": dss == "on"})
     return out

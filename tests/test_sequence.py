@@ -64,6 +64,23 @@ def test_each_frame_equals_the_single_pose_and_the_row_summarises_the_frames():
     assert res.row["jitter_skeleton"] > 0 and res.row["jitter"] < 2 * res.row["jitter_skeleton"]
 
 
+def test_the_frames_are_timed_back_to_back_and_scored_in_a_second_pass(monkeypatch):
+    """The timed frames run as a player runs them: no metrics (which evict the caches) between
+    them; a second pass deforms the frames again and scores each."""
+    import skelbench.evaluation.metrics as metrics
+    from skelbench.method import Method
+
+    log = []
+    deform, score = Method.deform_next, metrics.score
+    monkeypatch.setattr(Method, "deform_next", lambda self, *a: (log.append("deform"), deform(self, *a))[1])
+    monkeypatch.setattr(metrics, "score", lambda *a, **k: (log.append("score"), score(*a, **k))[1])
+    res = skelbench.run(shape=small_shape(), method="ssd", motion=short("ellipsoid_bend"), repeats=1)
+    T = res.row["frames"]
+    # the untimed warm-up frame, the timed pass, then deform + score per frame
+    assert log == ["deform"] * (1 + T) + ["deform", "score"] * T
+    assert (res.frames["t_frame_s"] > 0).all()
+
+
 def test_the_flows_warm_start_starts_from_the_previous_frame():
     from skelbench.harness.config import load_entry
 

@@ -30,6 +30,7 @@ new key.
 """
 from __future__ import annotations
 
+import gc
 import hashlib
 import importlib.util
 import inspect
@@ -430,7 +431,10 @@ class Job:
         """Run a motion job: precompute once, then every frame in order — the skeleton deformer, the
         method (:meth:`~skelbench.method.Method.deform_next`, given the previous frame) and the
         metrics, each frame timed once (the first frame is deformed once more beforehand, untimed
-        for the medians: its time, compilation included, is ``t_first_frame_s``).  The row holds
+        for the medians: its time, compilation included, is ``t_first_frame_s``).  The frames are
+        timed in a first pass that deforms them back to back, as a player runs them, and scored in
+        a second that deforms them again: neither the metrics' memory traffic nor the keeping of
+        every result lands in a frame's time.  The row holds
         the per-sequence metrics, :attr:`Result.frames` the per-frame values.
 
         Per sequence: ``eps`` and ``eps_mean`` the mean over frames of ε, ``eps_max`` its maximum,
@@ -461,29 +465,52 @@ class Job:
         frame_absf = np.empty((T, n), np.float32)
         frames, prev, last3, last3_s = [], None, [], []
         acc = {"x": 0.0, "s": 0.0, "k": 0}
-        for k, pose in enumerate(poses):  # frames (tens to hundreds), each vectorised over vertices
-            t0 = time.perf_counter()
+        # Two passes.  The first runs the frames as a player does, back to back, and times them; it
+        # keeps nothing but the previous frame.  The second runs them again and scores each.  A
+        # frame timed right after the previous frame's metrics (which stream far more memory than
+        # a frame) found its data evicted from the caches, and a frame whose result was kept paid
+        # the page faults of fresh memory: at 19.6K, 1.5-3.7x a single pose (timed back to back,
+        # recycling its arrays); timed apart, 0.9-1.1x.  The methods are deterministic (a contract
+        # test), so the scored frames are the timed ones.
+        timed = []
+        enabled = gc.isenabled()
+        gc.collect()
+        gc.disable()  # as in timing.measure: no collection paid for by other objects lands in a frame
+        try:
+            for k, pose in enumerate(poses):  # frames (tens to hundreds), each vectorised over vertices
+                t0 = time.perf_counter()
+                setup.deformed_skeleton(pose)
+                t1 = time.perf_counter()
+                V, info = method.deform_next(state, pose, prev)
+                t2 = time.perf_counter()
+                V = _check_output(f"{method.name} (frame {k})", V, mesh.V.shape)
+                t_dec = 0.0
+                if prep.dss is not None:  # the detailed surface is part of a DSS frame's cost
+                    t_d = time.perf_counter()
+                    prep.dss.decode(V)
+                    t_dec = time.perf_counter() - t_d
+                timed.append((t1 - t0, t2 - t1, t_dec))
+                prev = (pose, V, info)
+        finally:
+            if enabled:
+                gc.enable()
+        prev = None
+        for k, pose in enumerate(poses):
             Sd = setup.deformed_skeleton(pose)
-            t1 = time.perf_counter()
             V, info = method.deform_next(state, pose, prev)
-            t2 = time.perf_counter()
             V = _check_output(f"{method.name} (frame {k})", V, mesh.V.shape)
-            t_dec = 0.0
-            if prep.dss is not None:  # the detailed surface is part of a DSS frame's cost
-                t_d = time.perf_counter()
-                prep.dss.decode(V)
-                t_dec = time.perf_counter() - t_d
             t2b = time.perf_counter()
             sc, f = score(V, setup, pose, rest_pairs=prep.rest_pairs, return_f=True)
             t3 = time.perf_counter()
             hist = info.get("evolution")
+            t_sk, t_def, t_dec = timed[k]
             frames.append({"frame": k, "time_s": float(seq.times[k]), "eps": sc["eps"], "eps_max_abs_f": sc["eps_max"],
                            "self_intersections": sc["self_intersections"],
                            "self_intersections_new": sc["self_intersections_new"], "volume_change": sc["volume_change"],
                            "thickness_mean": sc["thickness_mean"], "detail_error": sc["detail_error"],
                            "evolution_iterations": (len(hist) - 1) if hist else None,
-                           "t_skeleton_deform_s": t1 - t0, "t_deform_s": t2 - t1, "t_dss_decode_s": t_dec,
-                           "t_frame_s": t2 - t0 + t_dec, "t_metrics_s": t3 - t2b})
+                           "t_skeleton_deform_s": t_sk, "t_deform_s": t_def, "t_dss_decode_s": t_dec,
+                           "t_frame_s": t_sk + t_def + t_dec, "t_metrics_s": t3 - t2b})
             frame_V[k], frame_absf[k] = V, np.abs(f)
             last3, last3_s = (last3 + [V])[-3:], (last3_s + [Sd])[-3:]
             if len(last3) == 3:
