@@ -4,8 +4,9 @@ with the metrics, and a frame's cost against a single pose's of the same setup i
 A frame is the skeleton deformer and the method's deform (the sequence job's ``t_frame_s``); its
 baseline is the same pose run as a single pose, timed as the single-pose job times it (steady
 state: :func:`skelbench.harness.timing.measure` of ``deform_skeleton`` and of the method's
-deform), for a sample of the sequence's own frames; the ratio is the median over those frames
-of frame / single pose (a frame is timed once, a single pose is a median: the median of the ratios
+deform), for a sample of the sequence's own frames, in alternating rounds with the sequence's
+timed pass (:func:`skelbench.harness.job.time_frames`, the job's own); the ratio is the median
+over those frames of frame / single pose (a frame is timed once, a single pose is a median: the median of the ratios
 is not swayed by one frame a context switch or a cold cache hit) — "a frame of a sequence costs
 what a single pose costs": nothing recomputed per frame that a pose does not need.  Frame by frame and not one middle pose, because an iterative method's work differs from
 pose to pose (the flow stops after 2 to 50 iterations).
@@ -45,15 +46,21 @@ def single_pose_s(job, method, state, pose, repeats: int = 5) -> float:
     return sk + dfm.median_s + dec
 
 
+#: rounds of (the timed pass of every frame, then the sampled frames as single poses), alternating so
+#: that a slow spell of a shared machine hits both sides (as benchmarks.__main__.measure_pair)
+ROUNDS = 3
+
+
 def frame_rates(label: str, shape: str, rig: str, motion: str, methods, *, fps: float | None = None,
                 dss: str | None = None) -> list[dict]:
-    """One record per method: ``median_s`` a frame (the median over the sequence), ``ratio`` the
-    median over the sampled frames of their time over the same pose's as a single pose
-    (``baseline_s``: the single poses' median), and the rates."""
+    """One record per method: ``median_s`` a frame (the median over the sequence job's frames),
+    ``ratio`` the median over the sampled frames of (that frame's time in the sequence's timed pass,
+    :func:`skelbench.harness.job.time_frames`) over (the same pose as a single pose), each the
+    median of ``ROUNDS`` alternating rounds; ``baseline_s`` the single poses' median; the rates."""
     import numpy as np
 
     import skelbench
-    from skelbench.harness.job import Job
+    from skelbench.harness.job import Job, time_frames
 
     spec = _motion(motion, fps)
     out = []
@@ -62,19 +69,22 @@ def frame_rates(label: str, shape: str, rig: str, motion: str, methods, *, fps: 
         T = int(seq.row["frames"])
         ks = np.unique(np.linspace(0, T - 1, min(T, SAMPLE_FRAMES)).round().astype(int))
         job = Job.resolve(shape=shape, rig=rig, motion=spec, method=m, dss=dss)
-        setup = job.prepare().setup
-        poses = job.build_motion(setup.rig).poses()
+        prep = job.prepare()
+        poses = job.build_motion(prep.setup.rig).poses()
         method = job.build_method()
-        state = method.precompute(setup)
-        single = np.array([single_pose_s(job, method, state, poses[k]) for k in ks])
-        framed = seq.frames["t_frame_s"].to_numpy()[ks]
+        state = method.precompute(prep.setup)
+        framed, single = [], []
+        for _ in range(ROUNDS):
+            framed.append([sum(time_frames(prep, method, state, poses)[k]) for k in ks])
+            single.append([single_pose_s(job, method, state, poses[k]) for k in ks])
+        framed, single = np.median(framed, axis=0), np.median(single, axis=0)
         frame = seq.row["frame_time_median_s"]
         metrics = seq.row["t_metrics_s"]
         out.append({"stage": f"frame/{m}", "mesh": label, "triangles": int(seq.row["triangles"]), "median_s": frame,
                     "peak_mb": 0.0, "baseline": f"the same poses as single poses ({len(ks)} of the frames; "
                                                 "skeleton deform + deform, steady state)",
                     "baseline_s": float(np.median(single)), "ratio": float(np.median(framed / single)),
-                    "frames": T, "frames_sampled": len(ks),
+                    "frames": T, "frames_sampled": len(ks), "rounds": ROUNDS,
                     "fps_deform": 1.0 / frame, "fps_with_metrics": 1.0 / (frame + metrics),
                     "frame_time_p95_s": seq.row["frame_time_p95_s"], "motion": motion, "dss": dss == "on"})
     return out

@@ -465,35 +465,8 @@ class Job:
         frame_absf = np.empty((T, n), np.float32)
         frames, prev, last3, last3_s = [], None, [], []
         acc = {"x": 0.0, "s": 0.0, "k": 0}
-        # Two passes.  The first runs the frames as a player does, back to back, and times them; it
-        # keeps nothing but the previous frame.  The second runs them again and scores each.  A
-        # frame timed right after the previous frame's metrics (which stream far more memory than
-        # a frame) found its data evicted from the caches, and a frame whose result was kept paid
-        # the page faults of fresh memory: at 19.6K, 1.5-3.7x a single pose (timed back to back,
-        # recycling its arrays); timed apart, 0.9-1.1x.  The methods are deterministic (a contract
-        # test), so the scored frames are the timed ones.
-        timed = []
-        enabled = gc.isenabled()
-        gc.collect()
-        gc.disable()  # as in timing.measure: no collection paid for by other objects lands in a frame
-        try:
-            for k, pose in enumerate(poses):  # frames (tens to hundreds), each vectorised over vertices
-                t0 = time.perf_counter()
-                setup.deformed_skeleton(pose)
-                t1 = time.perf_counter()
-                V, info = method.deform_next(state, pose, prev)
-                t2 = time.perf_counter()
-                V = _check_output(f"{method.name} (frame {k})", V, mesh.V.shape)
-                t_dec = 0.0
-                if prep.dss is not None:  # the detailed surface is part of a DSS frame's cost
-                    t_d = time.perf_counter()
-                    prep.dss.decode(V)
-                    t_dec = time.perf_counter() - t_d
-                timed.append((t1 - t0, t2 - t1, t_dec))
-                prev = (pose, V, info)
-        finally:
-            if enabled:
-                gc.enable()
+        # Two passes: time_frames, then the frames again, each scored (see time_frames for why)
+        timed = time_frames(prep, method, state, poses)
         prev = None
         for k, pose in enumerate(poses):
             Sd = setup.deformed_skeleton(pose)
@@ -548,6 +521,44 @@ class Job:
         out.info = {k: v for k, v in prev[2].items() if k != "evolution"}  # a sequence keeps no per-frame history here
         out.frames, out.frame_V, out.frame_absf = fr, frame_V, frame_absf
         return out
+
+
+def time_frames(prep: Prepared, method: Method, state, poses) -> list[tuple[float, float, float]]:
+    """The timed pass of a motion job: every frame deformed as a player runs them, back to back
+    (the skeleton deformer, ``method.deform_next`` given the previous frame, DSS's decode), with
+    nothing kept but the previous frame and the collector off (as :func:`~skelbench.harness.timing.measure`).
+    Returns ``(t_skeleton_deform_s, t_deform_s, t_dss_decode_s)`` per frame.
+
+    Apart from the metrics, because a frame timed right after the previous frame's metrics (which
+    stream far more memory than a frame) found its data evicted from the caches, and a frame whose
+    result was kept paid the page faults of fresh memory: at 19.6K, 1.5-3.7x a single pose (timed
+    back to back, recycling its arrays); timed apart, 0.9-1.1x.  :meth:`Job.run_sequence` then
+    deforms the frames again to score them (the methods are deterministic: a contract test).
+    """
+    setup, mesh = prep.setup, prep.setup.mesh
+    timed, prev = [], None
+    enabled = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        for k, pose in enumerate(poses):  # frames (tens to hundreds), each vectorised over vertices
+            t0 = time.perf_counter()
+            setup.deformed_skeleton(pose)
+            t1 = time.perf_counter()
+            V, info = method.deform_next(state, pose, prev)
+            t2 = time.perf_counter()
+            V = _check_output(f"{method.name} (frame {k})", V, mesh.V.shape)
+            t_dec = 0.0
+            if prep.dss is not None:  # the detailed surface is part of a DSS frame's cost
+                t_d = time.perf_counter()
+                prep.dss.decode(V)
+                t_dec = time.perf_counter() - t_d
+            timed.append((t1 - t0, t2 - t1, t_dec))
+            prev = (pose, V, info)
+    finally:
+        if enabled:
+            gc.enable()
+    return timed
 
 
 def _check_output(name: str, V, shape) -> np.ndarray:
