@@ -1,15 +1,16 @@
 """Frame rates of motion sequences (issue 15): frames per second per method, deformation alone and
 with the metrics, and a frame's cost against a single pose's of the same setup in the same run.
 
-A frame is the skeleton deformer and the method's deform (the sequence job's ``t_frame_s``); its
+A frame is the skeleton deformer and the method's deform (the sequence job's ``t_frame_s``). Its
 baseline is the same pose run as a single pose, timed as the single-pose job times it (steady
 state: :func:`skelbench.harness.timing.measure` of ``deform_skeleton`` and of the method's
-deform), for a sample of the sequence's own frames, in alternating rounds with the sequence's
-timed pass (:func:`skelbench.harness.job.time_frames`, the job's own); the ratio is the median
-over those frames of frame / single pose (a frame is timed once, a single pose is a median: the median of the ratios
-is not swayed by one frame a context switch or a cold cache hit) — "a frame of a sequence costs
-what a single pose costs": nothing recomputed per frame that a pose does not need.  Frame by frame and not one middle pose, because an iterative method's work differs from
-pose to pose (the flow stops after 2 to 50 iterations).
+deform), for a sample of the sequence's own frames, in rounds alternating with the sequence's
+timed pass (:func:`skelbench.harness.job.time_frames`, the job's own).  The ratio is the median
+over those frames of frame / single pose: a frame is timed once and a single pose is a median, and
+the median of the ratios is not swayed by the one frame a context switch hits.  "A frame of a
+sequence costs what a single pose costs": nothing recomputed per frame that a pose does not need.
+Frame by frame and not one middle pose, because an iterative method's work differs from pose to
+pose (the flow stops after 2 to 50 iterations).
 """
 from __future__ import annotations
 

@@ -432,10 +432,10 @@ class Job:
         method (:meth:`~skelbench.method.Method.deform_next`, given the previous frame) and the
         metrics, each frame timed once (the first frame is deformed once more beforehand, untimed
         for the medians: its time, compilation included, is ``t_first_frame_s``).  The frames are
-        timed in a first pass that deforms them back to back, as a player runs them, and scored in
-        a second that deforms them again: neither the metrics' memory traffic nor the keeping of
-        every result lands in a frame's time.  The row holds
-        the per-sequence metrics, :attr:`Result.frames` the per-frame values.
+        timed in a first pass that deforms them back to back, as a player runs them
+        (:func:`time_frames`), and scored in a second that deforms them again: neither the metrics'
+        memory traffic nor the keeping of every result lands in a frame's time.  The row holds the
+        per-sequence metrics, :attr:`Result.frames` the per-frame values.
 
         Per sequence: ``eps`` and ``eps_mean`` the mean over frames of ε, ``eps_max`` its maximum,
         ``frames_with_new_self_intersections``, ``frame_time_median_s`` / ``frame_time_p95_s`` (a
@@ -526,8 +526,8 @@ class Job:
 def time_frames(prep: Prepared, method: Method, state, poses) -> list[tuple[float, float, float]]:
     """The timed pass of a motion job: every frame deformed as a player runs them, back to back
     (the skeleton deformer, ``method.deform_next`` given the previous frame, DSS's decode), with
-    nothing kept but the previous frame and the collector off (as :func:`~skelbench.harness.timing.measure`).
-    Returns ``(t_skeleton_deform_s, t_deform_s, t_dss_decode_s)`` per frame.
+    nothing kept but the previous frame and the collector off (as
+    :func:`~skelbench.harness.timing.measure`).  Returns ``(t_skeleton_deform_s, t_deform_s, t_dss_decode_s)`` per frame.
 
     Apart from the metrics, because a frame timed right after the previous frame's metrics (which
     stream far more memory than a frame) found its data evicted from the caches, and a frame whose

@@ -107,7 +107,8 @@ def build_animation(results_dir: str | os.PathLike, out_dir: str | os.PathLike, 
     lines = ["# skelbench motion study: every method on animated sequences", "",
              f"{len(ok)} motion jobs from `{results_dir.name}/rows`; every number below is read from the rows and "
              "their per-frame tables (`results.csv`, `frames.csv`). A frame's time is the skeleton deformer's and the "
-             "method's deform, timed in a pass that runs the frames back to back (the metrics in a second pass); jitter is the mean |second time difference| of the vertices over the "
+             "method's deform, timed in a pass that runs the frames back to back (the metrics in a second pass); "
+             "jitter is the mean |second time difference| of the vertices over the "
              "bbox diagonal, beside the same of the deformed skeletal mesh (the motion's own).", ""]
     for (shape, motion), g in ok.groupby(["shape", "motion"], sort=True):
         order = {m: i for i, m in enumerate(method_order(g["method"]))}
