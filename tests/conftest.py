@@ -45,9 +45,11 @@ def have_data() -> bool:
     return (data_dir() / "homer.obj").exists()
 
 
-requires_data = pytest.mark.skipif(
-    not have_data(), reason="the registry meshes are not in $SKELBENCH_DATA_DIR (CI points it at shared/meshes)"
-)
+#: why a test that needs the registry meshes or rigs is skipped, and the remedy
+NO_DATA = ("the registry meshes are not in $SKELBENCH_DATA_DIR: point it at a folder that holds them, or run once "
+           "without SKELBENCH_OFFLINE=1 so they download there (docs/data.md)")
+
+requires_data = pytest.mark.skipif(not have_data(), reason=NO_DATA)
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, requires_data
+from conftest import NO_DATA, ROOT, requires_data
 
 EXE = Path(sys.executable).parent / "skelbench"
 
@@ -114,7 +114,7 @@ def test_every_shape_config_builds_a_valid_mesh(shape):
     from skelbench.harness.app import job_from_config
 
     if shape in REGISTRY_SHAPES and not have_data():
-        pytest.skip("registry meshes not available")
+        pytest.skip(NO_DATA)
     m = job_from_config(compose([f"shape={shape}"])).build_shape()
     assert m.n_faces > 0 and m.signed_volume > 0
 

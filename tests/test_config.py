@@ -6,7 +6,7 @@ import importlib
 import numpy as np
 import pytest
 
-from conftest import have_data
+from conftest import NO_DATA, have_data
 from helpers import RIG_MESH, ROOT
 from skelbench.rigging.rig import Pose, build_figure
 from skelbench.geometry.shapes import ellipsoid
@@ -39,7 +39,7 @@ def test_every_rig_builds_a_figure_and_weights(rig):
     fig = to_dict(cfg.rig.figure)
     if fig["kind"] in ("registry", "builtin"):
         if not have_data():
-            pytest.skip("registry rigs need the data folder")
+            pytest.skip(NO_DATA)
         from skelbench.geometry import data
 
         mesh = data.load(RIG_MESH[rig])  # the registry mesh the figure's coordinates belong to
@@ -68,7 +68,7 @@ def test_every_pose_is_valid_for_its_rig(pose):
     if (ROOT / "conf" / "rig" / f"{owner}.yaml").exists():
         fig = to_dict(compose([f"rig={owner}"]).rig.figure)
         if fig["kind"] == "registry" and not have_data():
-            pytest.skip("registry rigs need the data folder")
+            pytest.skip(NO_DATA)
         rig = build_figure(None, **fig)
     else:
         rig = two_bone_rig(ellipsoid(20, 11).V)

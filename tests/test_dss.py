@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import requires_data
+from conftest import NO_DATA, requires_data
 import skelbench
 from skelbench.geometry.dss import encode, encoding_error, subdivision_matrix, surface_distance
 from skelbench.geometry.mesh import Mesh
@@ -29,7 +29,7 @@ def bunny():
     from conftest import have_data
 
     if not have_data():
-        pytest.skip("registry meshes not available")
+        pytest.skip(NO_DATA)
     from skelbench.geometry import data
 
     m = data.load("bunny_3485v")

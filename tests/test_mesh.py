@@ -183,11 +183,11 @@ def test_open_mesh(tmp_path):
 
 @pytest.mark.filterwarnings("ignore")
 def test_registry_open_mesh_is_refused():
-    from conftest import have_data
+    from conftest import NO_DATA, have_data
     from skelbench.geometry import data
 
     if not have_data():
-        pytest.skip("registry meshes not available")
+        pytest.skip(NO_DATA)
     with pytest.raises(MeshError) as e:
         data.load("bar")
     check(e, "open", "60 boundary edges")

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import have_data, requires_data
+from conftest import NO_DATA, have_data, requires_data
 from helpers import ROOT
 from skelbench.errors import RigError
 from skelbench.geometry.rotations import axis_angle, matrix_axis_angle, quaternion_matrices
@@ -318,7 +318,7 @@ def _rig_for(spec):
     name = spec["rig"] if isinstance(spec["rig"], str) else spec["rig"][0]
     fig = load_entry("rig", name)["figure"]
     if fig["kind"] == "registry" and not have_data():
-        pytest.skip("registry rigs need the data folder")
+        pytest.skip(NO_DATA)
     return build_figure(ellipsoid(40, 21, axes=(1.0, 0.5, 0.25)).V if fig["kind"] == "two_bone" else None, **fig)
 
 
