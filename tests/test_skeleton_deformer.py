@@ -257,6 +257,30 @@ def test_compiled_polar_equals_the_svd_polar_factor():
         assert np.abs(R - ref)[unique].max() < 1e-10
 
 
+def test_the_vectorised_polar_is_bit_for_bit_the_scalar_one():
+    """polar_kernel finds LANES rotations at once (selects for branches, SIMD); each must be the
+    scalar polar_rotation's, exactly — on the hard cases (reflections, rank one and two, close
+    singular values, 1e-6..1e3 scales), from far and near starts, with a count that leaves a
+    partial last block of lanes, and with the restart taken."""
+    from skelbench.geometry.rotations import matrix_quaternions
+
+    C = polar_cases()[:397]
+    rng = np.random.default_rng(3)
+    far = rng.normal(size=(len(C), 4))
+    near = matrix_quaternions(arap.rotations(C, kernel="numpy")) + 1e-4 * rng.normal(size=(len(C), 4))
+    restarted = 0
+    for q0 in (far, near):
+        q_vec, R_vec = q0.copy(), np.empty_like(C)
+        arap.polar_kernel(C, q_vec, R_vec)
+        q_ref, R_ref = q0.copy(), np.empty_like(C)
+        for i in range(len(C)):
+            arap.polar_rotation(C[i], q_ref[i], R_ref[i])
+            restarted += not arap._newton(C[i], q0[i].copy(), np.empty((3, 3)), arap.POLAR_RESTART)
+        np.testing.assert_array_equal(R_vec, R_ref)
+        np.testing.assert_array_equal(q_vec, q_ref)
+    assert restarted > 0  # the fallback path (one lane restarted from the singular pairs) is exercised
+
+
 def test_identity_covariance_gives_the_identity_in_no_step():
     R = arap.rotations(np.broadcast_to(np.diag([3.0, 2.0, 1.0]), (4, 3, 3)).copy())
     np.testing.assert_array_equal(R, np.broadcast_to(np.eye(3), R.shape))
@@ -331,7 +355,7 @@ def test_bad_arap_kernel_and_tol_are_refused():
 
 
 def test_compiled_pose_start_equals_ssd_and_the_svd_prior(posed):
-    from skelbench.geometry.rotations import matrix_quaternions
+    from skelbench.geometry.rotations import matrix_quaternions, quaternion_matrices
     from skelbench.rigging.skeleton_deformer import pose_start_kernel
     from skelbench.rigging.skinning import lbs
 
@@ -340,11 +364,17 @@ def test_compiled_pose_start_equals_ssd_and_the_svd_prior(posed):
     p = st["problem"].perm
     n = len(p)
     qb = matrix_quaternions(R)
-    X0, Q, q = np.empty((n, 3)), np.empty((n, 3, 3)), np.empty((n, 4))
+    X0, prior, q = np.empty((n, 3)), np.empty((n, 4)), np.empty((n, 4))
     pose_start_kernel(st["V0_int"], st["W_int"], np.ascontiguousarray(R), np.ascontiguousarray(t), qb,
-                      np.where(qb @ qb.T < 0, -1.0, 1.0), st["dominant_int"], X0, Q, q)
-    # (Σ W R) p + Σ W t, not Σ W (R p + t): equal to rounding (the rest coordinates are O(1))
-    np.testing.assert_allclose(X0, lbs(setup.skel.centers, setup.W_skel, R, t)[p], atol=1e-13 * setup.mesh.bbox_diagonal, rtol=0)
+                      np.where(qb @ qb.T < 0, -1.0, 1.0), st["dominant_int"], st["handle_bone_int"], X0, prior, q)
+    # (Σ W R) p + Σ W t, not Σ W (R p + t): equal to rounding (the rest coordinates are O(1));
+    # a handle's vertices exactly at their bone's motion
+    want = lbs(setup.skel.centers, setup.W_skel, R, t)
+    b, bone = st["problem"].b, st["bone"]
+    want[b] = np.einsum("cij,cj->ci", R[bone], setup.skel.centers[b]) + t[bone]
+    assert 0 < len(b) < n
+    np.testing.assert_allclose(X0, want[p], atol=1e-13 * setup.mesh.bbox_diagonal, rtol=0)
+    np.testing.assert_array_equal(prior, q)  # the prior is also the rotations' warm start
+    np.testing.assert_allclose(np.linalg.norm(prior, axis=1), 1.0, atol=1e-14)
     Qn, _ = SkeletalARAP(kernel="numpy").prior(st, R)
-    np.testing.assert_allclose(Q, Qn[p], atol=1e-12, rtol=0)
-    np.testing.assert_allclose(np.abs(np.einsum("nk,nk->n", q, matrix_quaternions(Q))), 1.0, atol=1e-12)
+    np.testing.assert_allclose(quaternion_matrices(prior), Qn[p], atol=1e-12, rtol=0)

@@ -23,11 +23,13 @@ rest mesh and a rigid motion of every handle returns that motion exactly (tests)
 
 Two implementations of the iterations (``kernel``), tested to agree: ``"numpy"`` (the
 reference: sparse scatters and a batched SVD for the rotations) and ``"numba"`` (the default:
-per-vertex compiled passes over the one-ring in CSR order — the covariance, its rotation, the
-right-hand side and the energy — with the rotation of each vertex found by :func:`polar_rotation`,
-Newton's method on SO(3) warm-started from the vertex's rotation of the previous iteration, or of
-the prior in the first).  A solve stops after ``iterations`` or when no vertex moved more than
-``tol`` × the bounding-box diagonal in the last one; the info says which.
+per-vertex compiled passes over the one-ring in CSR order, on the vertices renumbered in a
+spatial order — the covariance and its rotation, the right-hand side from the rotations, the
+energy — with the rotation of each vertex found by :func:`polar_rotation`, Newton's method on
+SO(3) warm-started from the vertex's rotation of the previous iteration, or of the prior in the
+first, eight vertices at a time in SIMD registers (:func:`polar_lanes`, bit for bit the same)).
+A solve stops after ``iterations`` or when no vertex moved more than ``tol`` × the bounding-box
+diagonal in the last one; the info says which.
 """
 from __future__ import annotations
 
@@ -92,13 +94,15 @@ class ARAP:
     ``V0[I] − V0[J]``; scatter : (n, 2k) sparse, sums an edge quantity into its vertex ``I``;
     L_fc : the free×constrained block of ``L``; factor : Cholesky of the free block ``L_ff``;
     sigma : (n,) ``Σ_j w_ij ‖e_ij‖²`` (scale of the rotation prior).
-    indptr (n+1,), nbr (2k,), wc (2k,), E0c (2k, 3): the directed edges grouped by their first
-    vertex (CSR, by (i, j); vertex i's one-ring is ``nbr[indptr[i]:indptr[i+1]]``), for the
+    indptr (n+1,), nbr (2k,), wc (2k,): the directed edges grouped by their first vertex (CSR, by
+    (i, j); vertex i's one-ring is ``nbr[indptr[i]:indptr[i+1]]``) and their weights, for the
     compiled passes, which number the vertices in the spatial order perm (n,) (internal vertex k
-    is vertex perm[k]); rev (2k,): the position of each directed edge's reverse; free_int: the
-    internal number of each free vertex, in the factor's row order; musig_int (n,): μ σ_i in the
-    internal numbering; diag: the rest bounding-box diagonal (the scale of ``tol``); wE0c (2k, 3):
-    ``w_ij (p_i − p_j)`` in CSR order.
+    is vertex perm[k]) and read the rest positions as P (n, 3) = ``V0[perm]``; free_int: the
+    internal number of each free vertex, in the factor's row order, which is the internal order
+    (ascending: ``free = perm[free_int]``); active (int32): the internal vertices whose rotation
+    the global step reads (the free ones and those with a free neighbour; a handle vertex inside
+    its handle is skipped); musig_int (n,): μ σ_i in the internal numbering; diag: the rest
+    bounding-box diagonal (the scale of ``tol``).
     """
 
     V0: np.ndarray
@@ -116,13 +120,12 @@ class ARAP:
     indptr: np.ndarray
     nbr: np.ndarray
     wc: np.ndarray
-    E0c: np.ndarray
-    rev: np.ndarray
+    P: np.ndarray
     perm: np.ndarray
     free_int: np.ndarray
+    active: np.ndarray
     musig_int: np.ndarray
     diag: float
-    wE0c: np.ndarray
 
 
 def precompute(V0, F, b, *, weights: str = "cotan", floor: float = 1e-3, mu: float = 1e-3, backend: str = "auto") -> ARAP:
@@ -145,9 +148,20 @@ def precompute(V0, F, b, *, weights: str = "cotan", floor: float = 1e-3, mu: flo
     ww = np.concatenate([w, w])
     L = sp.csr_matrix((-ww, (I, J)), shape=(n, n))
     L = (L + sp.diags(np.bincount(I, weights=ww, minlength=n))).tocsr()
+    # the compiled passes run on the vertices renumbered in a spatial order (the leaves of a tree
+    # over V0), so that a one-ring's neighbours sit close in memory: a mesh's own order can be far
+    # from it (the 346K Loop subdivision lists the new edge points after the old vertices; mean
+    # |i − j| over its edges 67K), and the gathers then miss the caches (measured 2x at 346K)
+    perm = build_tree(V0, 16)[0]
+    inv = np.empty(n, np.int64)
+    inv[perm] = np.arange(n)
     is_free = np.ones(n, dtype=bool)
     is_free[b] = False
-    free = np.flatnonzero(is_free)
+    # the free vertices in that order too, so that the factor's rows follow it and the passes over
+    # the free rows (right-hand side, update) stream through memory: in the mesh's order they
+    # jumped across it (mean jump 34K internal rows at 346K) and cost 2.5x as much
+    free_int = np.flatnonzero(is_free[perm])
+    free = perm[free_int]
     if len(free) == 0:
         raise SkelbenchError("ARAP: every vertex is constrained; nothing to solve (narrow the capsule)")
     L_free = L[free]
@@ -159,25 +173,21 @@ def precompute(V0, F, b, *, weights: str = "cotan", floor: float = 1e-3, mu: flo
     E0 = V0[I] - V0[J]
     scatter = sp.csr_matrix((np.ones(len(I)), (I, np.arange(len(I)))), shape=(n, len(I)))
     sigma = scatter @ (ww * np.einsum("md,md->m", E0, E0))
-    # the compiled passes run on the vertices renumbered in a spatial order (the leaves of a tree
-    # over V0), so that a one-ring's neighbours sit close in memory: a mesh's own order can be far
-    # from it (the 346K Loop subdivision lists the new edge points after the old vertices; mean
-    # |i − j| over its edges 67K), and the gathers then miss the caches (measured 2x at 346K)
-    perm = build_tree(V0, 16)[0]
-    inv = np.empty(n, np.int64)
-    inv[perm] = np.arange(n)
     Ii, Ji = inv[I], inv[J]
     o = np.lexsort((Ji, Ii))  # CSR order: by (i, j), internal numbering
     # 32-bit indices where they fit (always, short of 2³¹ directed edges): the compiled passes read
     # them every iteration, and half the bytes is less memory traffic beside the solve's
     ix = np.int32 if len(I) < 2**31 - 1 else np.int64
-    indptr = np.r_[0, np.cumsum(np.bincount(Ii, minlength=n))].astype(ix)
-    Io, Jo = Ii[o], Ji[o]
-    rev = np.searchsorted(Io * n + Jo, Jo * n + Io)  # edge k = (i, j) ↔ rev[k] = (j, i)
+    counts = np.bincount(Ii, minlength=n)
+    indptr = np.r_[0, np.cumsum(counts)].astype(ix)
+    Jo = Ji[o]
+    # the rotations the global step reads: of the free vertices and of their neighbours
+    free_mask = is_free[perm]
+    needed = free_mask | (np.bincount(np.repeat(np.arange(n), counts), weights=free_mask[Jo], minlength=n) > 0)
     return ARAP(V0, b, free, I, J, ww, E0, scatter, L_free[:, b].tocsr(), factor, sigma, float(mu),
-                indptr, np.ascontiguousarray(Jo, dtype=ix), np.ascontiguousarray(ww[o]), np.ascontiguousarray(E0[o]),
-                rev.astype(ix), perm, np.ascontiguousarray(inv[free], dtype=ix), np.ascontiguousarray((float(mu) * sigma)[perm]),
-                float(np.linalg.norm(V0.max(0) - V0.min(0))) or 1.0, np.ascontiguousarray(ww[o, None] * E0[o]))
+                indptr, np.ascontiguousarray(Jo, dtype=ix), np.ascontiguousarray(ww[o]), np.ascontiguousarray(V0[perm]),
+                perm, np.ascontiguousarray(free_int, dtype=ix), np.flatnonzero(needed).astype(ix),
+                np.ascontiguousarray((float(mu) * sigma)[perm]), float(np.linalg.norm(V0.max(0) - V0.min(0))) or 1.0)
 
 
 def local_step(a: ARAP, X: np.ndarray, Q: np.ndarray | None = None) -> np.ndarray:
@@ -245,18 +255,14 @@ def solve(a: ARAP, bc: np.ndarray, X0: np.ndarray, *, Q: np.ndarray | None = Non
         e1 = energy(a, X, R) if energies else np.nan
     else:
         n, p = len(X), a.perm
+        # the prior as unit quaternions (the compiled local step rebuilds Q_i from them: a third
+        # of the bytes to read per iteration), and the warm start of the rotations
         if Q is None:
-            prior = np.zeros((n, 3, 3))
-            prior[:, 0, 0] = prior[:, 1, 1] = prior[:, 2, 2] = 1.0
+            prior = np.zeros((n, 4))
+            prior[:, 0] = 1.0
         else:
-            prior = np.ascontiguousarray(np.asarray(Q, dtype=np.float64)[p])
-        if Q_quat is not None:
-            q = np.ascontiguousarray(np.asarray(Q_quat, dtype=np.float64)[p])
-        elif Q is not None:
-            q = matrix_quaternions(prior)
-        else:
-            q = np.zeros((n, 4))
-            q[:, 0] = 1.0
+            prior = matrix_quaternions(np.ascontiguousarray(np.asarray(Q, dtype=np.float64)[p]))
+        q = prior.copy() if Q_quat is None else np.ascontiguousarray(np.asarray(Q_quat, dtype=np.float64)[p])
         Xi, info = solve_internal(a, bc, np.ascontiguousarray(X[p]), prior, q, iterations=iterations, tol=tol,
                                   energies=energies)
         X[p] = Xi
@@ -274,32 +280,37 @@ def solve_internal(a: ARAP, bc: np.ndarray, X: np.ndarray, prior: np.ndarray, q:
                    tol: float = 1e-6, energies: bool = False, scratch: dict | None = None) -> tuple[np.ndarray, dict]:
     """The compiled iterations of :func:`solve` on arrays in the internal numbering (``a.perm``):
     X (n, 3) the start with the constrained vertices already at ``bc`` (overwritten with the
-    result), prior (n, 3, 3) the prior rotations, q (n, 4) their quaternions (the warm start,
-    updated).  For callers that keep their per-vertex data in that numbering (the skeleton
-    deformer): no gather or scatter per pose.  Without ``energies`` the local step after the last
-    global step is skipped (its rotations would feed only another global step) and q is then left
-    at the last local step's.  ``scratch``: a dict in which the per-edge and per-row work arrays
-    are kept from call to call (a caller posing the same problem again: tens of MB at 346K whose
-    fresh pages would be faulted in and zeroed every pose).  Returns ``(X, info)`` as :func:`solve`."""
-    R = np.empty((len(X) if energies else 1, 3, 3))
+    result), prior (n, 4) the unit quaternions of the prior rotations, q (n, 4) the warm start of
+    the rotations (updated).  For callers that keep their per-vertex data in that numbering (the
+    skeleton deformer): no gather or scatter per pose.  Without ``energies`` the local step after
+    the last global step is skipped (its rotations would feed only another global step), q is then
+    left at the last local step's, and only the rotations the global step reads are computed
+    (``a.active``).  ``scratch``: a dict in which the rotations (n, 3, 3) and the right-hand side
+    are kept from call to call (a caller posing the same problem again: 15 MB at 346K whose fresh
+    pages would be faulted in and zeroed every pose); every value read from them is written first
+    in the same call.  Returns ``(X, info)`` as :func:`solve`."""
     scratch = {} if scratch is None else scratch
-    if "U" not in scratch:
-        scratch["U"] = np.empty((len(a.nbr), 3))  # R_i w_ij (p_i − p_j) per directed edge, for the right-hand side
+    if "R" not in scratch:
+        scratch["R"] = np.empty((len(X), 3, 3))
         scratch["rhs"] = np.empty((len(a.free), 3))
-    U, rhs = scratch["U"], scratch["rhs"]
+    R, rhs = scratch["R"], scratch["rhs"]
+    active = np.arange(len(X), dtype=a.active.dtype) if energies else a.active
     rhs_c = a.L_fc @ bc  # the constrained columns' share of the right-hand side, once per pose
-    wE0 = a.wE0c
-    local_step_kernel(X, a.indptr, a.nbr, wE0, a.musig_int, prior, q, R, U, energies)
+
+    def local():
+        local_step_kernel(X, a.P, a.indptr, a.nbr, a.wc, a.musig_int, prior, q, R, active)
+
+    local()
     e0 = energy_numba(a, X, R) if energies else np.nan
     it, move, converged = 0, np.inf, False
     for it in range(1, iterations + 1):
-        rhs_kernel(U, a.indptr, a.rev, a.free_int, rhs_c, rhs)
+        rhs_kernel(R, a.P, a.indptr, a.nbr, a.wc, a.free_int, rhs_c, rhs)
         Xf = a.factor.solve(rhs)
         move = update_kernel(X, Xf, a.free_int)
         converged = move < tol * a.diag
         if (converged or it == iterations) and not energies:
             break  # the last local step's rotations would feed only a next global step (or the energy)
-        local_step_kernel(X, a.indptr, a.nbr, wE0, a.musig_int, prior, q, R, U, energies)
+        local()
         if converged:
             break
     info = {"iterations": it, "converged": converged, "move": float(move / a.diag)}
@@ -536,76 +547,252 @@ def _newton(A, q, R, max_iter):
     return done
 
 
-@njit(cache=True, parallel=True)
-def polar_kernel(C, q, R):
-    """:func:`polar_rotation` of every C[i] (n, 3, 3) from q[i] (n, 4), into R (n, 3, 3)."""
-    for i in prange(C.shape[0]):
-        polar_rotation(C[i], q[i], R[i])
+#: matrices whose rotations :func:`polar_lanes` finds together (the width LLVM vectorises the
+#: lane loop to: two 4-double registers per quantity on AVX2 / AVX-512)
+LANES = 8
 
 
-#: vertices per parallel chunk of the local step (one 3×3 buffer per chunk)
+@njit(cache=True, error_model="numpy")
+def _newton_lanes(A, Q, done):
+    """:func:`_newton` with ``max_iter = POLAR_RESTART`` on LANES matrices at once: A (9, LANES)
+    the matrices row-major, a column each; Q (4, LANES) their quaternions (updated); done
+    (LANES,) out, True where converged.
+
+    The same operations, lane by lane and in the same order, as :func:`_newton`; its branches
+    are selects, and a lane that has converged keeps its quaternion while the others step.  So
+    each lane's result is bit for bit :func:`_newton`'s (a test), and LLVM turns the lane loop
+    into SIMD code (``error_model="numpy"``: no zero-division checks, which would keep it
+    scalar; no division here can meet a zero).  A Newton step is a long chain of dependent
+    operations; one vertex at a time it ran at the chain's latency (measured 1.3–1.7x slower)."""
+    L = A.shape[1]
+    tiny = np.empty(L)
+    for l in range(L):
+        w, x, y, z = Q[0, l], Q[1, l], Q[2, l], Q[3, l]
+        nq = np.sqrt(w * w + x * x + y * y + z * z)
+        Q[0, l], Q[1, l], Q[2, l], Q[3, l] = w / nq, x / nq, y / nq, z / nq
+        sc = 0.0
+        for e in range(9):
+            sc = max(sc, abs(A[e, l]))
+        tiny[l] = 1e-9 * sc
+        done[l] = False
+    for k in range(POLAR_RESTART):
+        for l in range(L):
+            a00, a01, a02 = A[0, l], A[1, l], A[2, l]
+            a10, a11, a12 = A[3, l], A[4, l], A[5, l]
+            a20, a21, a22 = A[6, l], A[7, l], A[8, l]
+            w, x, y, z = Q[0, l], Q[1, l], Q[2, l], Q[3, l]
+            r00 = 1.0 - 2.0 * (y * y + z * z)
+            r01 = 2.0 * (x * y - w * z)
+            r02 = 2.0 * (x * z + w * y)
+            r10 = 2.0 * (x * y + w * z)
+            r11 = 1.0 - 2.0 * (x * x + z * z)
+            r12 = 2.0 * (y * z - w * x)
+            r20 = 2.0 * (x * z - w * y)
+            r21 = 2.0 * (y * z + w * x)
+            r22 = 1.0 - 2.0 * (x * x + y * y)
+            m00 = r00 * a00 + r10 * a10 + r20 * a20
+            m01 = r00 * a01 + r10 * a11 + r20 * a21
+            m02 = r00 * a02 + r10 * a12 + r20 * a22
+            m10 = r01 * a00 + r11 * a10 + r21 * a20
+            m11 = r01 * a01 + r11 * a11 + r21 * a21
+            m12 = r01 * a02 + r11 * a12 + r21 * a22
+            m20 = r02 * a00 + r12 * a10 + r22 * a20
+            m21 = r02 * a01 + r12 * a11 + r22 * a21
+            m22 = r02 * a02 + r12 * a12 + r22 * a22
+            g0, g1, g2 = m21 - m12, m02 - m20, m10 - m01
+            tr = m00 + m11 + m22
+            s01, s02, s12 = 0.5 * (m01 + m10), 0.5 * (m02 + m20), 0.5 * (m12 + m21)
+            h00, h11, h22 = tr - m00, tr - m11, tr - m22
+            h01, h02, h12 = -s01, -s02, -s12
+            c00 = h11 * h22 - h12 * h12
+            c01 = h02 * h12 - h01 * h22
+            c02 = h01 * h12 - h02 * h11
+            det = h00 * c00 + h01 * c01 + h02 * c02
+            t = tiny[l]
+            newton = (h00 > t) & (h00 * h11 - h01 * h01 > t * t) & (det > t * t * t)
+            c11 = h00 * h22 - h02 * h02
+            c12 = h01 * h02 - h00 * h12
+            c22 = h00 * h11 - h01 * h01
+            dd = det if newton else abs(tr) + 1e-300
+            n0 = (c00 * g0 + c01 * g1 + c02 * g2) if newton else g0
+            n1 = (c01 * g0 + c11 * g1 + c12 * g2) if newton else g1
+            n2 = (c02 * g0 + c12 * g1 + c22 * g2) if newton else g2
+            o0, o1, o2 = n0 / dd, n1 / dd, n2 / dd
+            ang2 = o0 * o0 + o1 * o1 + o2 * o2
+            big = ang2 > 1.0
+            ang = np.sqrt(ang2) if big else 1.0
+            o0, o1, o2 = (o0 / ang, o1 / ang, o2 / ang) if big else (o0, o1, o2)
+            ang2 = 1.0 if big else ang2
+            b0, b1, b2 = 0.5 * o0, 0.5 * o1, 0.5 * o2
+            nw = w - x * b0 - y * b1 - z * b2
+            nx = w * b0 + x + y * b2 - z * b1
+            ny = w * b1 - x * b2 + y + z * b0
+            nz = w * b2 + x * b1 - y * b0 + z
+            nq = np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            small = ang2 < POLAR_TOL * POLAR_TOL
+            step = (not done[l]) & (not small)
+            Q[0, l] = nw / nq if step else w
+            Q[1, l] = nx / nq if step else x
+            Q[2, l] = ny / nq if step else y
+            Q[3, l] = nz / nq if step else z
+            done[l] = done[l] | small | (newton & (ang2 < POLAR_DONE * POLAR_DONE))
+        finished = True
+        for l in range(L):
+            finished &= done[l]
+        if finished:
+            break
+
+
+@njit(cache=True)
+def polar_lanes(A, Q, m, done, C, q, R):
+    """:func:`polar_rotation` of the first m lanes of A (9, LANES), from and into the quaternions
+    Q (4, LANES): :func:`_newton_lanes`, then, for a lane it left unconverged, the restart of
+    :func:`polar_rotation` on that lane alone.  done (LANES,) bool, C (3, 3), q (4,) and R (3, 3):
+    work buffers.  The caller builds each rotation from its quaternion (:func:`_quat_matrix`,
+    as :func:`polar_rotation` does), straight into its own array: bit for bit
+    :func:`polar_rotation` (a test)."""
+    _newton_lanes(A, Q, done)
+    for l in range(m):
+        if not done[l]:
+            for e in range(9):
+                C[e // 3, e % 3] = A[e, l]
+            _svd_start(C, q)
+            _newton(C, q, R, POLAR_MAX_ITER)
+            Q[0, l], Q[1, l], Q[2, l], Q[3, l] = q[0], q[1], q[2], q[3]
+
+
+@njit(cache=True)
+def _lane_buffers():
+    """Work buffers of :func:`polar_lanes`: A (9, LANES), Q (4, LANES), done, C (3, 3), q (4,), R (3, 3)."""
+    return (np.empty((9, LANES)), np.empty((4, LANES)), np.empty(LANES, np.bool_), np.empty((3, 3)), np.empty(4),
+            np.empty((3, 3)))
+
+
+@njit(cache=True, inline="always")
+def _pad_lane(A, Q, l):
+    """An unused lane: the identity, which converges at once."""
+    for e in range(9):
+        A[e, l] = 1.0 if e % 4 == 0 else 0.0
+    Q[0, l], Q[1, l], Q[2, l], Q[3, l] = 1.0, 0.0, 0.0, 0.0
+
+
+#: vertices per parallel chunk of the compiled passes (a multiple of LANES; buffers per chunk)
 CHUNK = 512
 
 
 @njit(cache=True, parallel=True)
-def local_step_kernel(X, indptr, nbr, wE0, musig, prior, q, R, U, keep):
-    """The local step: per vertex i, ``C_i = Σ_j (x_i − x_j) w_ij (p_i − p_j)ᵀ + μ σ_i Q_i`` over its
-    one-ring (CSR; ``wE0`` the weighted rest edges), its rotation R_i (:func:`polar_rotation`, from
-    q[i], updated in place; kept in R only with ``keep``, else R may be a (1, 3, 3) dummy) and
-    ``U_k = R_i w_ij (p_i − p_j)`` for each of its edges k (the right-hand side's terms)."""
-    n = X.shape[0]
+def polar_kernel(C, q, R):
+    """:func:`polar_rotation` of every C[i] (n, 3, 3) from q[i] (n, 4) (updated), into R (n, 3, 3),
+    LANES at a time (:func:`polar_lanes`)."""
+    n = C.shape[0]
     for ch in prange((n + CHUNK - 1) // CHUNK):
-        C = np.empty((3, 3))
-        scratch = np.empty((3, 3))
-        for i in range(ch * CHUNK, min(n, (ch + 1) * CHUNK)):
-            for a in range(3):
-                for b in range(3):
-                    C[a, b] = musig[i] * prior[i, a, b]
-            x0, x1, x2 = X[i, 0], X[i, 1], X[i, 2]
-            for k in range(indptr[i], indptr[i + 1]):
-                j = nbr[k]
-                e0, e1, e2 = x0 - X[j, 0], x1 - X[j, 1], x2 - X[j, 2]
-                for b in range(3):
-                    p = wE0[k, b]
-                    C[0, b] += e0 * p
-                    C[1, b] += e1 * p
-                    C[2, b] += e2 * p
-            Ri = R[i] if keep else scratch
-            polar_rotation(C, q[i], Ri)
-            for k in range(indptr[i], indptr[i + 1]):
-                a, b, c = wE0[k, 0], wE0[k, 1], wE0[k, 2]
-                U[k, 0] = Ri[0, 0] * a + Ri[0, 1] * b + Ri[0, 2] * c
-                U[k, 1] = Ri[1, 0] * a + Ri[1, 1] * b + Ri[1, 2] * c
-                U[k, 2] = Ri[2, 0] * a + Ri[2, 1] * b + Ri[2, 2] * c
+        A, Q, done, Cs, qs, Rs = _lane_buffers()
+        end = min(n, (ch + 1) * CHUNK)
+        for s in range(ch * CHUNK, end, LANES):
+            m = min(LANES, end - s)
+            for l in range(LANES):
+                if l < m:
+                    for e in range(9):
+                        A[e, l] = C[s + l, e // 3, e % 3]
+                    for e in range(4):
+                        Q[e, l] = q[s + l, e]
+                else:
+                    _pad_lane(A, Q, l)
+            polar_lanes(A, Q, m, done, Cs, qs, Rs)
+            for l in range(m):
+                i = s + l
+                q[i, 0], q[i, 1], q[i, 2], q[i, 3] = Q[0, l], Q[1, l], Q[2, l], Q[3, l]
+                _quat_matrix(Q[0, l], Q[1, l], Q[2, l], Q[3, l], R[i])
 
 
 @njit(cache=True, parallel=True)
-def rhs_kernel(U, indptr, rev, free, rhs_c, rhs):
-    """The global step's right-hand side on the free rows, ``Σ_j w_ij ½ (R_i + R_j)(p_i − p_j)``
-    minus the constrained columns' share ``rhs_c``: with ``U_k = w_ij R_i (p_i − p_j)`` and
-    ``p_j − p_i`` on the reverse edge, the sum is ``½ Σ_k (U_k − U_rev(k))``."""
+def local_step_kernel(X, P, indptr, nbr, w, musig, prior, q, R, active):
+    """The local step for the vertices ``active``: per vertex i, ``C_i = μ σ_i Q_i + Σ_j (x_i − x_j)
+    w_ij (p_i − p_j)ᵀ`` over its one-ring (CSR; P the rest positions, w the weights; Q_i rebuilt
+    from its unit quaternion prior[i]), and its rotation R[i] (:func:`polar_rotation` from q[i],
+    updated in place; LANES vertices at a time, :func:`polar_lanes`).  The rest edge
+    ``w_ij (p_i − p_j)`` is formed here, as the reference forms it, rather than read from an array
+    of 24 bytes an edge."""
+    n = active.shape[0]
+    for ch in prange((n + CHUNK - 1) // CHUNK):
+        A, Q, done, Cs, qs, Rs = _lane_buffers()
+        end = min(n, (ch + 1) * CHUNK)
+        for s in range(ch * CHUNK, end, LANES):
+            m = min(LANES, end - s)
+            for l in range(LANES):
+                if l >= m:
+                    _pad_lane(A, Q, l)
+                    continue
+                i = active[s + l]
+                _quat_matrix(prior[i, 0], prior[i, 1], prior[i, 2], prior[i, 3], Cs)
+                sg = musig[i]
+                c00, c01, c02 = Cs[0, 0] * sg, Cs[0, 1] * sg, Cs[0, 2] * sg
+                c10, c11, c12 = Cs[1, 0] * sg, Cs[1, 1] * sg, Cs[1, 2] * sg
+                c20, c21, c22 = Cs[2, 0] * sg, Cs[2, 1] * sg, Cs[2, 2] * sg
+                x0, x1, x2 = X[i, 0], X[i, 1], X[i, 2]
+                p0, p1, p2 = P[i, 0], P[i, 1], P[i, 2]
+                for k in range(indptr[i], indptr[i + 1]):
+                    j = nbr[k]
+                    e0, e1, e2 = x0 - X[j, 0], x1 - X[j, 1], x2 - X[j, 2]
+                    wk = w[k]
+                    f0, f1, f2 = wk * (p0 - P[j, 0]), wk * (p1 - P[j, 1]), wk * (p2 - P[j, 2])
+                    c00 += e0 * f0
+                    c01 += e0 * f1
+                    c02 += e0 * f2
+                    c10 += e1 * f0
+                    c11 += e1 * f1
+                    c12 += e1 * f2
+                    c20 += e2 * f0
+                    c21 += e2 * f1
+                    c22 += e2 * f2
+                A[0, l], A[1, l], A[2, l] = c00, c01, c02
+                A[3, l], A[4, l], A[5, l] = c10, c11, c12
+                A[6, l], A[7, l], A[8, l] = c20, c21, c22
+                Q[0, l], Q[1, l], Q[2, l], Q[3, l] = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+            polar_lanes(A, Q, m, done, Cs, qs, Rs)
+            for l in range(m):
+                i = active[s + l]
+                q[i, 0], q[i, 1], q[i, 2], q[i, 3] = Q[0, l], Q[1, l], Q[2, l], Q[3, l]
+                _quat_matrix(Q[0, l], Q[1, l], Q[2, l], Q[3, l], R[i])
+
+
+@njit(cache=True, parallel=True)
+def rhs_kernel(R, P, indptr, nbr, w, free, rhs_c, rhs):
+    """The global step's right-hand side on the free rows, ``½ Σ_j (R_i + R_j) w_ij (p_i − p_j)``
+    minus the constrained columns' share ``rhs_c``, summed as ``½ (R_i s_i + Σ_j R_j w_ij
+    (p_i − p_j))`` with ``s_i = Σ_j w_ij (p_i − p_j)``.  ``free`` ascending (the internal order)."""
     for r in prange(free.shape[0]):
         i = free[r]
+        p0, p1, p2 = P[i, 0], P[i, 1], P[i, 2]
         s0 = s1 = s2 = 0.0
+        t0 = t1 = t2 = 0.0
         for k in range(indptr[i], indptr[i + 1]):
-            m = rev[k]
-            s0 += U[k, 0] - U[m, 0]
-            s1 += U[k, 1] - U[m, 1]
-            s2 += U[k, 2] - U[m, 2]
-        rhs[r, 0] = 0.5 * s0 - rhs_c[r, 0]
-        rhs[r, 1] = 0.5 * s1 - rhs_c[r, 1]
-        rhs[r, 2] = 0.5 * s2 - rhs_c[r, 2]
+            j = nbr[k]
+            wk = w[k]
+            f0, f1, f2 = wk * (p0 - P[j, 0]), wk * (p1 - P[j, 1]), wk * (p2 - P[j, 2])
+            s0 += f0
+            s1 += f1
+            s2 += f2
+            t0 += R[j, 0, 0] * f0 + R[j, 0, 1] * f1 + R[j, 0, 2] * f2
+            t1 += R[j, 1, 0] * f0 + R[j, 1, 1] * f1 + R[j, 1, 2] * f2
+            t2 += R[j, 2, 0] * f0 + R[j, 2, 1] * f1 + R[j, 2, 2] * f2
+        t0 += R[i, 0, 0] * s0 + R[i, 0, 1] * s1 + R[i, 0, 2] * s2
+        t1 += R[i, 1, 0] * s0 + R[i, 1, 1] * s1 + R[i, 1, 2] * s2
+        t2 += R[i, 2, 0] * s0 + R[i, 2, 1] * s1 + R[i, 2, 2] * s2
+        rhs[r, 0] = 0.5 * t0 - rhs_c[r, 0]
+        rhs[r, 1] = 0.5 * t1 - rhs_c[r, 1]
+        rhs[r, 2] = 0.5 * t2 - rhs_c[r, 2]
 
 
 @njit(cache=True, parallel=True)
-def energy_kernel(X, R, indptr, nbr, w, E0, out):
+def energy_kernel(X, R, P, indptr, nbr, w, out):
     """S&A eq. (3) per vertex: ``out_i = Σ_j w_ij ‖(x_i − x_j) − R_i (p_i − p_j)‖²`` (summed by the
     caller in a fixed order, so the total does not depend on the thread count)."""
     for i in prange(X.shape[0]):
         s = 0.0
         for k in range(indptr[i], indptr[i + 1]):
             j = nbr[k]
-            a, b, c = E0[k, 0], E0[k, 1], E0[k, 2]
+            a, b, c = P[i, 0] - P[j, 0], P[i, 1] - P[j, 1], P[i, 2] - P[j, 2]
             r0 = X[i, 0] - X[j, 0] - (R[i, 0, 0] * a + R[i, 0, 1] * b + R[i, 0, 2] * c)
             r1 = X[i, 1] - X[j, 1] - (R[i, 1, 0] * a + R[i, 1, 1] * b + R[i, 1, 2] * c)
             r2 = X[i, 2] - X[j, 2] - (R[i, 2, 0] * a + R[i, 2, 1] * b + R[i, 2, 2] * c)
@@ -617,15 +804,29 @@ def energy_numba(a: ARAP, X: np.ndarray, R: np.ndarray) -> float:
     """:func:`energy` by the compiled pass (:func:`energy_kernel`); X (n, 3) and R (n, 3, 3) in the
     internal numbering (``X[a.perm]``)."""
     out = np.empty(len(X))
-    energy_kernel(np.ascontiguousarray(X), np.ascontiguousarray(R), a.indptr, a.nbr, a.wc, a.E0c, out)
+    energy_kernel(np.ascontiguousarray(X), np.ascontiguousarray(R), a.P, a.indptr, a.nbr, a.wc, out)
     return float(out.sum())
+
+
+@njit(cache=True, parallel=True)
+def from_internal(Xi, inv, X):
+    """``X[v] = Xi[inv[v]]``: positions (n, 3) from the internal numbering back to the mesh's
+    (``inv`` the inverse of ``perm``); True when every coordinate is finite."""
+    bad = 0
+    for v in prange(X.shape[0]):
+        k = inv[v]
+        for d in range(3):
+            x = Xi[k, d]
+            X[v, d] = x
+            if not np.isfinite(x):
+                bad += 1
+    return bad == 0
 
 
 @njit(cache=True)
 def update_kernel(X, Xf, free):
-    """``X[free] = Xf``, returning the largest coordinate move (the stopping test).  Serial: the
-    free rows scatter over X in the factor's order, and two threads writing rows of one cache line
-    cost more than the pass (measured: 0.8 ms serial, 12 ms parallel at 346K)."""
+    """``X[free] = Xf``, returning the largest coordinate move (the stopping test); ``free``
+    ascending.  Serial: 0.7 ms at 346K, the pass is a copy."""
     m = 0.0
     for r in range(free.shape[0]):
         i = free[r]

@@ -122,8 +122,11 @@ class SkeletalARAP(SkeletonDeformer):
             p = problem.perm
             inv = np.empty(len(p), np.int64)
             inv[p] = np.arange(len(p))
+            hb = np.full(len(p), -1, np.int64)  # the bone of each handle vertex (−1: free)
+            hb[inv[problem.b]] = bone
             state.update(W_int=np.ascontiguousarray(W[p]), V0_int=np.ascontiguousarray(S0[p]),
-                         dominant_int=np.ascontiguousarray(state["dominant"][p]), b_int=inv[problem.b])
+                         dominant_int=np.ascontiguousarray(state["dominant"][p]), b_int=inv[problem.b],
+                         handle_bone_int=hb, inv_int=inv)
         return state
 
     def prior(self, state, R):
@@ -146,31 +149,32 @@ class SkeletalARAP(SkeletonDeformer):
     def deform(self, state, R, t):
         a: arap.ARAP = state["problem"]
         bb = state["bone"]
-        bc = np.einsum("cij,cj->ci", R[bb], a.V0[a.b]) + t[bb]
         if self.kernel == "numba":
-            # one compiled pass over the weights: the SSD start, the prior rotations and their
-            # quaternions, in the solver's numbering; then the iterations; then back
-            # the work arrays (X, Q, q and the solver's, 60 MB at 346K) are the state's, reused pose
-            # after pose: every value in them is written before it is read.  Taken out while in use,
-            # so that a second thread posing the same state meanwhile allocates its own
+            # one compiled pass over the weights: the SSD start (the handles' vertices exactly at
+            # their bones' motion), and the prior rotations (as unit quaternions, also the
+            # rotations' warm start), in the solver's numbering; then the iterations; then back.
+            # The work arrays (X, the prior, q and the solver's, 25 MB at 346K) are the state's,
+            # reused pose after pose: every value in them is written before it is read.  Taken out
+            # while in use, so that a second thread posing the same state meanwhile allocates its own
             scratch = state.pop("scratch", None) or {}
             n = len(a.V0)
             if "X" not in scratch:
-                scratch.update(X=np.empty((n, 3)), Q=np.empty((n, 3, 3)), q=np.empty((n, 4)))
-            X, Q, q = scratch["X"], scratch["Q"], scratch["q"]
+                scratch.update(X=np.empty((n, 3)), prior=np.empty((n, 4)), q=np.empty((n, 4)))
+            X, prior, q = scratch["X"], scratch["prior"], scratch["q"]
             R = np.ascontiguousarray(R, dtype=np.float64)
             qb = matrix_quaternions(R)
             sign = np.where(qb @ qb.T < 0, -1.0, 1.0)
             pose_start_kernel(state["V0_int"], state["W_int"], R, np.ascontiguousarray(t, dtype=np.float64), qb, sign,
-                              state["dominant_int"], X, Q, q)
-            X[state["b_int"]] = bc
-            Xi, info = arap.solve_internal(a, bc, X, Q, q, iterations=self.iterations, tol=self.tol, scratch=scratch)
+                              state["dominant_int"], state["handle_bone_int"], X, prior, q)
+            Xi, info = arap.solve_internal(a, X[state["b_int"]], X, prior, q, iterations=self.iterations, tol=self.tol,
+                                           scratch=scratch)
             X = np.empty_like(Xi)
-            X[a.perm] = Xi
+            finite = arap.from_internal(Xi, state["inv_int"], X)
             state["scratch"] = scratch
-            if not np.isfinite(X).all():
+            if not finite:
                 raise SkelbenchError("ARAP produced NaN/Inf positions (a degenerate mesh the weights did not tame)")
         else:
+            bc = np.einsum("cij,cj->ci", R[bb], a.V0[a.b]) + t[bb]
             X0 = lbs(a.V0, state["W"], R, t)  # the SSD start
             Q, q = self.prior(state, R)
             X, info = arap.solve(a, bc, X0, Q=Q, Q_quat=q, iterations=self.iterations, tol=self.tol,
@@ -181,42 +185,71 @@ class SkeletalARAP(SkeletonDeformer):
 
 # ---------------------------------------------------------------------------- compiled kernels (numba)
 @njit(cache=True, parallel=True)
-def pose_start_kernel(P, W, R, t, qb, sign, dominant, X0, Q, q):
+def pose_start_kernel(P, W, R, t, qb, sign, dominant, handle_bone, X0, prior, q):
     """Per vertex, in one pass over its weights: the SSD start ``X0_i = Σ_b W_ib (R_b p_i + t_b)``,
     computed as ``(Σ_b W_ib R_b) p_i + Σ_b W_ib t_b`` (the blend ``M`` is the prior's input anyway:
     12 products per bone instead of 21, equal to :func:`skelbench.rigging.skinning.lbs` to
-    rounding), the prior ``Q_i`` = the rotation
-    nearest to ``Σ_b W_ib R_b`` (:func:`skelbench.rigging.arap.polar_rotation`, from the QLERP guess
-    ``normalize(Σ_b W_ib sign_db q_b)``, d the dominant bone) and its quaternion ``q_i``.  The
+    rounding), or, for a vertex of bone b's handle (``handle_bone_i = b ≥ 0``), its bone's motion
+    ``R_b p_i + t_b`` (the constraint); and the prior ``Q_i`` = the rotation nearest to
+    ``Σ_b W_ib R_b`` (:func:`skelbench.rigging.arap.polar_rotation`, from the QLERP guess
+    ``normalize(Σ_b W_ib sign_db q_b)``, d the dominant bone; LANES vertices at a time) as its unit
+    quaternion, written to both prior (n, 4) and q (n, 4) (the rotations' warm start).  The
     reference is :meth:`SkeletalARAP.prior` with ``kernel="numpy"`` and :func:`lbs`."""
     B = W.shape[1]
     n = P.shape[0]
-    for ch in prange((n + 511) // 512):
-        M = np.empty((3, 3))  # one buffer per chunk of vertices
-        for i in range(ch * 512, min(n, (ch + 1) * 512)):
-            y0 = y1 = y2 = 0.0
-            M[:] = 0.0
-            a0 = a1 = a2 = a3 = 0.0
-            d = dominant[i]
-            for b in range(B):
-                w = W[i, b]
-                if w == 0.0:
+    CH, LN = arap.CHUNK, arap.LANES
+    for ch in prange((n + CH - 1) // CH):
+        A, Q, done, Cs, qs, Rs = arap._lane_buffers()  # per chunk of vertices
+        end = min(n, (ch + 1) * CH)
+        for s in range(ch * CH, end, LN):
+            m = min(LN, end - s)
+            for l in range(LN):
+                if l >= m:
+                    arap._pad_lane(A, Q, l)
                     continue
-                y0 += w * t[b, 0]
-                y1 += w * t[b, 1]
-                y2 += w * t[b, 2]
-                for r in range(3):
-                    for c in range(3):
-                        M[r, c] += w * R[b, r, c]
-                ws = w * sign[d, b]
-                a0 += ws * qb[b, 0]
-                a1 += ws * qb[b, 1]
-                a2 += ws * qb[b, 2]
-                a3 += ws * qb[b, 3]
-            p0, p1, p2 = P[i, 0], P[i, 1], P[i, 2]
-            X0[i, 0] = M[0, 0] * p0 + M[0, 1] * p1 + M[0, 2] * p2 + y0
-            X0[i, 1] = M[1, 0] * p0 + M[1, 1] * p1 + M[1, 2] * p2 + y1
-            X0[i, 2] = M[2, 0] * p0 + M[2, 1] * p1 + M[2, 2] * p2 + y2
-            nq = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3)
-            q[i, 0], q[i, 1], q[i, 2], q[i, 3] = a0 / nq, a1 / nq, a2 / nq, a3 / nq
-            arap.polar_rotation(M, q[i], Q[i])
+                i = s + l
+                y0 = y1 = y2 = 0.0
+                m00 = m01 = m02 = m10 = m11 = m12 = m20 = m21 = m22 = 0.0
+                a0 = a1 = a2 = a3 = 0.0
+                d = dominant[i]
+                for b in range(B):
+                    w = W[i, b]
+                    if w == 0.0:
+                        continue
+                    y0 += w * t[b, 0]
+                    y1 += w * t[b, 1]
+                    y2 += w * t[b, 2]
+                    m00 += w * R[b, 0, 0]
+                    m01 += w * R[b, 0, 1]
+                    m02 += w * R[b, 0, 2]
+                    m10 += w * R[b, 1, 0]
+                    m11 += w * R[b, 1, 1]
+                    m12 += w * R[b, 1, 2]
+                    m20 += w * R[b, 2, 0]
+                    m21 += w * R[b, 2, 1]
+                    m22 += w * R[b, 2, 2]
+                    ws = w * sign[d, b]
+                    a0 += ws * qb[b, 0]
+                    a1 += ws * qb[b, 1]
+                    a2 += ws * qb[b, 2]
+                    a3 += ws * qb[b, 3]
+                p0, p1, p2 = P[i, 0], P[i, 1], P[i, 2]
+                h = handle_bone[i]
+                if h >= 0:
+                    X0[i, 0] = R[h, 0, 0] * p0 + R[h, 0, 1] * p1 + R[h, 0, 2] * p2 + t[h, 0]
+                    X0[i, 1] = R[h, 1, 0] * p0 + R[h, 1, 1] * p1 + R[h, 1, 2] * p2 + t[h, 1]
+                    X0[i, 2] = R[h, 2, 0] * p0 + R[h, 2, 1] * p1 + R[h, 2, 2] * p2 + t[h, 2]
+                else:
+                    X0[i, 0] = m00 * p0 + m01 * p1 + m02 * p2 + y0
+                    X0[i, 1] = m10 * p0 + m11 * p1 + m12 * p2 + y1
+                    X0[i, 2] = m20 * p0 + m21 * p1 + m22 * p2 + y2
+                nq = np.sqrt(a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3)
+                Q[0, l], Q[1, l], Q[2, l], Q[3, l] = a0 / nq, a1 / nq, a2 / nq, a3 / nq
+                A[0, l], A[1, l], A[2, l] = m00, m01, m02
+                A[3, l], A[4, l], A[5, l] = m10, m11, m12
+                A[6, l], A[7, l], A[8, l] = m20, m21, m22
+            arap.polar_lanes(A, Q, m, done, Cs, qs, Rs)
+            for l in range(m):
+                i = s + l
+                for e in range(4):
+                    prior[i, e] = q[i, e] = Q[e, l]
