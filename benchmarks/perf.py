@@ -127,7 +127,7 @@ def records(quick: bool) -> list[dict]:
     for setup, pose, small in sizes:
         name = _label(setup.mesh, "ellipsoid" if small else "armadillo")
         reps = 3 if small else 1
-        out.append(arap_record(name, setup, pose, reps))
+        out.append(arap_record(name, setup, pose, 3))  # 9 samples a side: a pose is 0.3 s
         var = method("variational")
         X = var.deform(var.precompute(setup), pose)
         out += metric_records(name, setup, X, setup.deformed_skeleton(pose), reps)
