@@ -83,7 +83,7 @@ from numba import njit, prange
 from skelbench.atomic import write_bytes_atomic
 from skelbench.errors import ConfigError, SkelbenchError
 from skelbench.geometry.mesh import Mesh, bbox_diagonal
-from skelbench.geometry.rotations import matrix_quaternions, quaternion_matrices
+from skelbench.geometry.rotations import matrix_quaternions, quaternion_matrices, quaternion_matrix_entries
 from skelbench.method import Method, Setup
 from skelbench.rigging.rig import Pose, forward_kinematics
 from skelbench.rigging.skinning import lbs
@@ -641,15 +641,7 @@ def cor_kernel(V, W, C, pivot, q, S, R, t, out):
         nq = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         qw, qx, qy, qz = qw / nq, qx / nq, qy / nq, qz / nq
         d0, d1, d2 = V[i, 0] - c0, V[i, 1] - c1, V[i, 2] - c2
-        r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-        r01 = 2.0 * (qx * qy - qw * qz)
-        r02 = 2.0 * (qx * qz + qw * qy)
-        r10 = 2.0 * (qx * qy + qw * qz)
-        r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-        r12 = 2.0 * (qy * qz - qw * qx)
-        r20 = 2.0 * (qx * qz - qw * qy)
-        r21 = 2.0 * (qy * qz + qw * qx)
-        r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = quaternion_matrix_entries(qw, qx, qy, qz)
         out[i, 0] = r00 * d0 + r01 * d1 + r02 * d2 + y0
         out[i, 1] = r10 * d0 + r11 * d1 + r12 * d2 + y1
         out[i, 2] = r20 * d0 + r21 * d1 + r22 * d2 + y2

@@ -9,8 +9,19 @@ Hamilton product ``q ⊗ p`` composes ``R(q) R(p)``; ``q`` and ``−q`` are the 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from skelbench.errors import RigError
+
+
+@njit(cache=True, inline="always")
+def quaternion_matrix_entries(w, x, y, z):
+    """The nine entries (row by row) of the rotation matrix of the unit quaternion ``[w, x, y, z]``,
+    for compiled kernels (scalars in, scalars out; the caller normalises).  The same expressions
+    as :func:`quaternion_matrices`."""
+    return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+            2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+            2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
 
 
 def axis_angle(axis, angle_deg: float) -> np.ndarray:

@@ -41,7 +41,7 @@ from numba import njit, prange
 
 from skelbench.errors import SkelbenchError
 from skelbench.geometry.laplacian import Factor, factorize
-from skelbench.geometry.rotations import closest_rotations, matrix_quaternions
+from skelbench.geometry.rotations import closest_rotations, matrix_quaternions, quaternion_matrix_entries
 from skelbench.geometry.trees import build_tree
 
 #: cot 1°: the largest corner cotangent kept (smaller angles are treated as 1°)
@@ -353,15 +353,62 @@ POLAR_RESTART = 10
 
 @njit(cache=True, inline="always")
 def _quat_matrix(w, x, y, z, R):
-    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    R[0, 1] = 2.0 * (x * y - w * z)
-    R[0, 2] = 2.0 * (x * z + w * y)
-    R[1, 0] = 2.0 * (x * y + w * z)
-    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    R[1, 2] = 2.0 * (y * z - w * x)
-    R[2, 0] = 2.0 * (x * z - w * y)
-    R[2, 1] = 2.0 * (y * z + w * x)
-    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    """R (3, 3) ← the rotation of the unit quaternion [w, x, y, z]."""
+    (R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2],
+     R[2, 0], R[2, 1], R[2, 2]) = quaternion_matrix_entries(w, x, y, z)
+
+
+@njit(cache=True, inline="always")
+def _newton_step(a00, a01, a02, a10, a11, a12, a20, a21, a22, w, x, y, z, tiny):
+    """One step of :func:`_newton` on A (its entries row by row) from the unit quaternion
+    [w, x, y, z]: ``(w', x', y', z', |ω|², newton)``, the stepped quaternion (normalised), the
+    squared length of the step ω (clipped at a radian) and whether it was Newton's (else
+    Müller's).  Branch-free (selects), so that :func:`_newton_lanes` vectorises it; shared by
+    :func:`_newton`, so the two compute the same numbers."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quaternion_matrix_entries(w, x, y, z)
+    # M = Rᵀ A
+    m00 = r00 * a00 + r10 * a10 + r20 * a20
+    m01 = r00 * a01 + r10 * a11 + r20 * a21
+    m02 = r00 * a02 + r10 * a12 + r20 * a22
+    m10 = r01 * a00 + r11 * a10 + r21 * a20
+    m11 = r01 * a01 + r11 * a11 + r21 * a21
+    m12 = r01 * a02 + r11 * a12 + r21 * a22
+    m20 = r02 * a00 + r12 * a10 + r22 * a20
+    m21 = r02 * a01 + r12 * a11 + r22 * a21
+    m22 = r02 * a02 + r12 * a12 + r22 * a22
+    g0, g1, g2 = m21 - m12, m02 - m20, m10 - m01
+    tr = m00 + m11 + m22
+    s01, s02, s12 = 0.5 * (m01 + m10), 0.5 * (m02 + m20), 0.5 * (m12 + m21)
+    h00, h11, h22 = tr - m00, tr - m11, tr - m22
+    h01, h02, h12 = -s01, -s02, -s12
+    # H positive definite (Sylvester, with a margin against rounding): Newton; else Müller
+    c00 = h11 * h22 - h12 * h12
+    c01 = h02 * h12 - h01 * h22
+    c02 = h01 * h12 - h02 * h11
+    det = h00 * c00 + h01 * c01 + h02 * c02
+    newton = (h00 > tiny) & (h00 * h11 - h01 * h01 > tiny * tiny) & (det > tiny * tiny * tiny)
+    c11 = h00 * h22 - h02 * h02
+    c12 = h01 * h02 - h00 * h12
+    c22 = h00 * h11 - h01 * h01
+    dd = det if newton else abs(tr) + 1e-300
+    n0 = (c00 * g0 + c01 * g1 + c02 * g2) if newton else g0
+    n1 = (c01 * g0 + c11 * g1 + c12 * g2) if newton else g1
+    n2 = (c02 * g0 + c12 * g1 + c22 * g2) if newton else g2
+    o0, o1, o2 = n0 / dd, n1 / dd, n2 / dd
+    ang2 = o0 * o0 + o1 * o1 + o2 * o2
+    big = ang2 > 1.0  # a long step far from the optimum: keep it within a radian
+    ang = np.sqrt(ang2) if big else 1.0
+    o0, o1, o2 = (o0 / ang, o1 / ang, o2 / ang) if big else (o0, o1, o2)
+    ang2 = 1.0 if big else ang2
+    # q ← normalize(q ⊗ (1, ω/2)): the step in the body frame, R ← R exp[ω]× to second order
+    # (a retraction: Newton's quadratic convergence does not need the exact exponential)
+    b0, b1, b2 = 0.5 * o0, 0.5 * o1, 0.5 * o2
+    nw = w - x * b0 - y * b1 - z * b2
+    nx = w * b0 + x + y * b2 - z * b1
+    ny = w * b1 - x * b2 + y + z * b0
+    nz = w * b2 + x * b1 - y * b0 + z
+    nq = np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    return nw / nq, nx / nq, ny / nq, nz / nq, ang2, newton
 
 
 @njit(cache=True)
@@ -488,57 +535,15 @@ def _newton(A, q, R, max_iter):
     for i in range(3):
         for j in range(3):
             scale = max(scale, abs(A[i, j]))
-    k = 0
+    tiny = 1e-9 * scale
     done = False
-    for k in range(1, max_iter + 1):
-        _quat_matrix(w, x, y, z, R)
-        # M = Rᵀ A
-        m00 = R[0, 0] * A[0, 0] + R[1, 0] * A[1, 0] + R[2, 0] * A[2, 0]
-        m01 = R[0, 0] * A[0, 1] + R[1, 0] * A[1, 1] + R[2, 0] * A[2, 1]
-        m02 = R[0, 0] * A[0, 2] + R[1, 0] * A[1, 2] + R[2, 0] * A[2, 2]
-        m10 = R[0, 1] * A[0, 0] + R[1, 1] * A[1, 0] + R[2, 1] * A[2, 0]
-        m11 = R[0, 1] * A[0, 1] + R[1, 1] * A[1, 1] + R[2, 1] * A[2, 1]
-        m12 = R[0, 1] * A[0, 2] + R[1, 1] * A[1, 2] + R[2, 1] * A[2, 2]
-        m20 = R[0, 2] * A[0, 0] + R[1, 2] * A[1, 0] + R[2, 2] * A[2, 0]
-        m21 = R[0, 2] * A[0, 1] + R[1, 2] * A[1, 1] + R[2, 2] * A[2, 1]
-        m22 = R[0, 2] * A[0, 2] + R[1, 2] * A[1, 2] + R[2, 2] * A[2, 2]
-        g0, g1, g2 = m21 - m12, m02 - m20, m10 - m01
-        tr = m00 + m11 + m22
-        s01, s02, s12 = 0.5 * (m01 + m10), 0.5 * (m02 + m20), 0.5 * (m12 + m21)
-        h00, h11, h22 = tr - m00, tr - m11, tr - m22
-        h01, h02, h12 = -s01, -s02, -s12
-        # H positive definite (Sylvester, with a margin against rounding): Newton; else Müller
-        c00 = h11 * h22 - h12 * h12
-        c01 = h02 * h12 - h01 * h22
-        c02 = h01 * h12 - h02 * h11
-        det = h00 * c00 + h01 * c01 + h02 * c02
-        tiny = 1e-9 * scale
-        if h00 > tiny and h00 * h11 - h01 * h01 > tiny * tiny and det > tiny * tiny * tiny:
-            c11 = h00 * h22 - h02 * h02
-            c12 = h01 * h02 - h00 * h12
-            c22 = h00 * h11 - h01 * h01
-            o0 = (c00 * g0 + c01 * g1 + c02 * g2) / det
-            o1 = (c01 * g0 + c11 * g1 + c12 * g2) / det
-            o2 = (c02 * g0 + c12 * g1 + c22 * g2) / det
-            newton = True
-        else:
-            d = abs(tr) + 1e-300
-            o0, o1, o2 = g0 / d, g1 / d, g2 / d
-            newton = False
-        ang2 = o0 * o0 + o1 * o1 + o2 * o2
-        if ang2 > 1.0:  # a long step far from the optimum: keep it within a radian
-            ang = np.sqrt(ang2)
-            o0, o1, o2, ang2 = o0 / ang, o1 / ang, o2 / ang, 1.0
+    for k in range(max_iter):
+        nw, nx, ny, nz, ang2, newton = _newton_step(A[0, 0], A[0, 1], A[0, 2], A[1, 0], A[1, 1], A[1, 2],
+                                                    A[2, 0], A[2, 1], A[2, 2], w, x, y, z, tiny)
         if ang2 < POLAR_TOL * POLAR_TOL:
             done = True
             break
-        # q ← normalize(q ⊗ (1, ω/2)): the step in the body frame, R ← R exp[ω]× to second order
-        # (a retraction: Newton's quadratic convergence does not need the exact exponential)
-        a0, a1, a2 = 0.5 * o0, 0.5 * o1, 0.5 * o2
-        w, x, y, z = (w - x * a0 - y * a1 - z * a2, w * a0 + x + y * a2 - z * a1,
-                      w * a1 - x * a2 + y + z * a0, w * a2 + x * a1 - y * a0 + z)
-        nq = np.sqrt(w * w + x * x + y * y + z * z)
-        w, x, y, z = w / nq, x / nq, y / nq, z / nq
+        w, x, y, z = nw, nx, ny, nz
         if newton and ang2 < POLAR_DONE * POLAR_DONE:
             done = True
             break  # the next Newton step would be ~|ω|² × the condition: below rounding
@@ -558,8 +563,8 @@ def _newton_lanes(A, Q, done):
     the matrices row-major, a column each; Q (4, LANES) their quaternions (updated); done
     (LANES,) out, True where converged.
 
-    The same operations, lane by lane and in the same order, as :func:`_newton`; its branches
-    are selects, and a lane that has converged keeps its quaternion while the others step.  So
+    Each lane takes :func:`_newton`'s steps (:func:`_newton_step`, branch-free), and a lane that
+    has converged keeps its quaternion while the others step.  So
     each lane's result is bit for bit :func:`_newton`'s (a test), and LLVM turns the lane loop
     into SIMD code (``error_model="numpy"``: no zero-division checks, which would keep it
     scalar; no division here can meet a zero).  A Newton step is a long chain of dependent
@@ -577,64 +582,15 @@ def _newton_lanes(A, Q, done):
         done[l] = False
     for k in range(POLAR_RESTART):
         for l in range(L):
-            a00, a01, a02 = A[0, l], A[1, l], A[2, l]
-            a10, a11, a12 = A[3, l], A[4, l], A[5, l]
-            a20, a21, a22 = A[6, l], A[7, l], A[8, l]
             w, x, y, z = Q[0, l], Q[1, l], Q[2, l], Q[3, l]
-            r00 = 1.0 - 2.0 * (y * y + z * z)
-            r01 = 2.0 * (x * y - w * z)
-            r02 = 2.0 * (x * z + w * y)
-            r10 = 2.0 * (x * y + w * z)
-            r11 = 1.0 - 2.0 * (x * x + z * z)
-            r12 = 2.0 * (y * z - w * x)
-            r20 = 2.0 * (x * z - w * y)
-            r21 = 2.0 * (y * z + w * x)
-            r22 = 1.0 - 2.0 * (x * x + y * y)
-            m00 = r00 * a00 + r10 * a10 + r20 * a20
-            m01 = r00 * a01 + r10 * a11 + r20 * a21
-            m02 = r00 * a02 + r10 * a12 + r20 * a22
-            m10 = r01 * a00 + r11 * a10 + r21 * a20
-            m11 = r01 * a01 + r11 * a11 + r21 * a21
-            m12 = r01 * a02 + r11 * a12 + r21 * a22
-            m20 = r02 * a00 + r12 * a10 + r22 * a20
-            m21 = r02 * a01 + r12 * a11 + r22 * a21
-            m22 = r02 * a02 + r12 * a12 + r22 * a22
-            g0, g1, g2 = m21 - m12, m02 - m20, m10 - m01
-            tr = m00 + m11 + m22
-            s01, s02, s12 = 0.5 * (m01 + m10), 0.5 * (m02 + m20), 0.5 * (m12 + m21)
-            h00, h11, h22 = tr - m00, tr - m11, tr - m22
-            h01, h02, h12 = -s01, -s02, -s12
-            c00 = h11 * h22 - h12 * h12
-            c01 = h02 * h12 - h01 * h22
-            c02 = h01 * h12 - h02 * h11
-            det = h00 * c00 + h01 * c01 + h02 * c02
-            t = tiny[l]
-            newton = (h00 > t) & (h00 * h11 - h01 * h01 > t * t) & (det > t * t * t)
-            c11 = h00 * h22 - h02 * h02
-            c12 = h01 * h02 - h00 * h12
-            c22 = h00 * h11 - h01 * h01
-            dd = det if newton else abs(tr) + 1e-300
-            n0 = (c00 * g0 + c01 * g1 + c02 * g2) if newton else g0
-            n1 = (c01 * g0 + c11 * g1 + c12 * g2) if newton else g1
-            n2 = (c02 * g0 + c12 * g1 + c22 * g2) if newton else g2
-            o0, o1, o2 = n0 / dd, n1 / dd, n2 / dd
-            ang2 = o0 * o0 + o1 * o1 + o2 * o2
-            big = ang2 > 1.0
-            ang = np.sqrt(ang2) if big else 1.0
-            o0, o1, o2 = (o0 / ang, o1 / ang, o2 / ang) if big else (o0, o1, o2)
-            ang2 = 1.0 if big else ang2
-            b0, b1, b2 = 0.5 * o0, 0.5 * o1, 0.5 * o2
-            nw = w - x * b0 - y * b1 - z * b2
-            nx = w * b0 + x + y * b2 - z * b1
-            ny = w * b1 - x * b2 + y + z * b0
-            nz = w * b2 + x * b1 - y * b0 + z
-            nq = np.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+            nw, nx, ny, nz, ang2, newton = _newton_step(A[0, l], A[1, l], A[2, l], A[3, l], A[4, l], A[5, l],
+                                                        A[6, l], A[7, l], A[8, l], w, x, y, z, tiny[l])
             small = ang2 < POLAR_TOL * POLAR_TOL
             step = (not done[l]) & (not small)
-            Q[0, l] = nw / nq if step else w
-            Q[1, l] = nx / nq if step else x
-            Q[2, l] = ny / nq if step else y
-            Q[3, l] = nz / nq if step else z
+            Q[0, l] = nw if step else w
+            Q[1, l] = nx if step else x
+            Q[2, l] = ny if step else y
+            Q[3, l] = nz if step else z
             done[l] = done[l] | small | (newton & (ang2 < POLAR_DONE * POLAR_DONE))
         finished = True
         for l in range(L):
