@@ -30,21 +30,19 @@ SAMPLE_FRAMES = 9
 
 
 def single_pose_s(job, method, state, pose, repeats: int = 5) -> float:
-    """Steady-state seconds of ``pose`` as :meth:`skelbench.harness.job.Job.run` times a single pose:
-    the skeleton deformer's and the method's deform (and DSS's decode) medians; ``state`` is
-    ``method.precompute`` of the job's setup."""
+    """Steady-state seconds of ``pose`` as :meth:`skelbench.harness.job.Job.run` times a single pose
+    (:func:`skelbench.harness.job.time_pose`: the skeleton deformer's and the method's deform
+    medians), plus DSS's decode; ``state`` is ``method.precompute`` of the job's setup."""
+    from skelbench.harness.job import time_pose
     from skelbench.harness.timing import measure
 
     prep = job.prepare()
-    setup = prep.setup
-    sk = measure(lambda: setup.deform_skeleton(pose), repeats, job.min_block_s).median_s
-    setup.deformed_skeleton(pose)  # the method reads S^d from the setup, as in a single-pose job
-    dfm = measure(lambda: method.deform_verbose(state, pose), repeats, job.min_block_s)
+    sk, dfm = time_pose(prep.setup, method, state, pose, repeats, job.min_block_s)
     dec = 0.0
     if prep.dss is not None:
         V = dfm.value[0]
         dec = measure(lambda: prep.dss.decode(V), repeats, job.min_block_s).median_s
-    return sk + dfm.median_s + dec
+    return sk.median_s + dfm.median_s + dec
 
 
 #: rounds of (the timed pass of every frame, then the sampled frames as single poses), alternating so

@@ -390,10 +390,9 @@ class Job:
         method = self.build_method()
         pose = self.build_pose(setup.rig)
         reps, blk = self.repeats, self.min_block_s
-        sk = measure(lambda: setup.deform_skeleton(pose), reps, blk)
         pre = measure(lambda: method.precompute(setup), reps, blk)
         state = pre.value
-        dfm = measure(lambda: method.deform_verbose(state, pose), reps, blk)
+        sk, dfm = time_pose(setup, method, state, pose, reps, blk)
         V, info = dfm.value
         V = _check_output(method.name, V, mesh.V.shape)
         met = measure(lambda: score(V, setup, pose, rest_pairs=prep.rest_pairs, return_f=True), reps, blk)
@@ -463,15 +462,11 @@ class Job:
         T, n = len(poses), mesh.n_vertices
         frame_V = np.empty((T, n, 3), np.float32)
         frame_absf = np.empty((T, n), np.float32)
-        frames, prev, last3, last3_s = [], None, [], []
+        frames, last3, last3_s = [], [], []
         acc = {"x": 0.0, "s": 0.0, "k": 0}
         # Two passes: time_frames, then the frames again, each scored (see time_frames for why)
         timed = time_frames(prep, method, state, poses)
-        prev = None
-        for k, pose in enumerate(poses):
-            Sd = setup.deformed_skeleton(pose)
-            V, info = method.deform_next(state, pose, prev)
-            V = _check_output(f"{method.name} (frame {k})", V, mesh.V.shape)
+        for k, pose, Sd, V, info, _ in deform_frames(prep, method, state, poses, decode=False):
             t2b = time.perf_counter()
             sc, f = score(V, setup, pose, rest_pairs=prep.rest_pairs, return_f=True)
             t3 = time.perf_counter()
@@ -490,7 +485,6 @@ class Job:
                 acc["x"] += float(np.linalg.norm(last3[2] - 2 * last3[1] + last3[0], axis=1).mean())
                 acc["s"] += float(np.linalg.norm(last3_s[2] - 2 * last3_s[1] + last3_s[0], axis=1).mean())
                 acc["k"] += 1
-            prev = (pose, V, info)
         import pandas as pd
 
         fr = pd.DataFrame(frames)
@@ -517,17 +511,47 @@ class Job:
                "threads": json.dumps(threads.report(), sort_keys=True)}
         if fr["evolution_iterations"].notna().any():
             row["evolution_iterations"] = float(fr["evolution_iterations"].mean())
-        out = Result(records.ordered(row), mesh, V, setup.deformed_skeleton(poses[-1]), setup.skel.centers, f, prev[2])
-        out.info = {k: v for k, v in prev[2].items() if k != "evolution"}  # a sequence keeps no per-frame history here
+        out = Result(records.ordered(row), mesh, V, setup.deformed_skeleton(poses[-1]), setup.skel.centers, f, info)
+        out.info = {k: v for k, v in info.items() if k != "evolution"}  # a sequence keeps no per-frame history here
         out.frames, out.frame_V, out.frame_absf = fr, frame_V, frame_absf
         return out
 
 
+def time_pose(setup, method: Method, state, pose, repeats: int, min_block_s: float):
+    """The timed stages of a single pose, as :meth:`Job.run` reports them: ``(skeleton deform,
+    method deform)`` :class:`~skelbench.harness.timing.Measurement` s, in that order (the method
+    reads the S^d the first leaves in the setup); ``state`` is ``method.precompute(setup)``."""
+    sk = measure(lambda: setup.deform_skeleton(pose), repeats, min_block_s)
+    return sk, measure(lambda: method.deform_verbose(state, pose), repeats, min_block_s)
+
+
+def deform_frames(prep: Prepared, method: Method, state, poses, *, decode: bool = True):
+    """The frames of a motion job, deformed back to back as a player runs them: yields ``(k,
+    pose, S^d, V, info, (t_skeleton_deform_s, t_deform_s, t_dss_decode_s))`` per frame, V from
+    ``method.deform_next`` given the previous frame (checked), and with ``decode`` DSS's decode
+    (part of a DSS frame's cost; the time 0 without it).  Keeps nothing but the previous frame."""
+    setup, mesh = prep.setup, prep.setup.mesh
+    prev = None
+    for k, pose in enumerate(poses):  # frames (tens to hundreds), each vectorised over vertices
+        t0 = time.perf_counter()
+        Sd = setup.deformed_skeleton(pose)
+        t1 = time.perf_counter()
+        V, info = method.deform_next(state, pose, prev)
+        t2 = time.perf_counter()
+        V = _check_output(f"{method.name} (frame {k})", V, mesh.V.shape)
+        t_dec = 0.0
+        if decode and prep.dss is not None:
+            t_d = time.perf_counter()
+            prep.dss.decode(V)
+            t_dec = time.perf_counter() - t_d
+        prev = (pose, V, info)
+        yield k, pose, Sd, V, info, (t1 - t0, t2 - t1, t_dec)
+
+
 def time_frames(prep: Prepared, method: Method, state, poses) -> list[tuple[float, float, float]]:
-    """The timed pass of a motion job: every frame deformed as a player runs them, back to back
-    (the skeleton deformer, ``method.deform_next`` given the previous frame, DSS's decode), with
-    nothing kept but the previous frame and the collector off (as
-    :func:`~skelbench.harness.timing.measure`).  Returns ``(t_skeleton_deform_s, t_deform_s, t_dss_decode_s)`` per frame.
+    """The timed pass of a motion job: :func:`deform_frames` with the collector off (as
+    :func:`~skelbench.harness.timing.measure`), keeping only the times.  Returns
+    ``(t_skeleton_deform_s, t_deform_s, t_dss_decode_s)`` per frame.
 
     Apart from the metrics, because a frame timed right after the previous frame's metrics (which
     stream far more memory than a frame) found its data evicted from the caches, and a frame whose
@@ -535,30 +559,14 @@ def time_frames(prep: Prepared, method: Method, state, poses) -> list[tuple[floa
     back to back, recycling its arrays); timed apart, 0.9-1.1x.  :meth:`Job.run_sequence` then
     deforms the frames again to score them (the methods are deterministic: a contract test).
     """
-    setup, mesh = prep.setup, prep.setup.mesh
-    timed, prev = [], None
     enabled = gc.isenabled()
     gc.collect()
     gc.disable()
     try:
-        for k, pose in enumerate(poses):  # frames (tens to hundreds), each vectorised over vertices
-            t0 = time.perf_counter()
-            setup.deformed_skeleton(pose)
-            t1 = time.perf_counter()
-            V, info = method.deform_next(state, pose, prev)
-            t2 = time.perf_counter()
-            V = _check_output(f"{method.name} (frame {k})", V, mesh.V.shape)
-            t_dec = 0.0
-            if prep.dss is not None:  # the detailed surface is part of a DSS frame's cost
-                t_d = time.perf_counter()
-                prep.dss.decode(V)
-                t_dec = time.perf_counter() - t_d
-            timed.append((t1 - t0, t2 - t1, t_dec))
-            prev = (pose, V, info)
+        return [t for *_, t in deform_frames(prep, method, state, poses)]
     finally:
         if enabled:
             gc.enable()
-    return timed
 
 
 def _check_output(name: str, V, shape) -> np.ndarray:
