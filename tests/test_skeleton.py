@@ -286,7 +286,7 @@ def general_position(seed: int = 0):
 
 
 def test_tetgen_gives_qhulls_tetrahedra_and_poles_in_general_position():
-    pytest.importorskip("igl.copyleft.tetgen")
+    pytest.importorskip("igl.copyleft.tetgen", reason="this libigl build has no copyleft TetGen module (skeleton=tetgen is optional; Qhull is the default)")
     from skelbench.skeleton.skeletal_mesh import delaunay_tets
 
     m = general_position()
@@ -305,7 +305,7 @@ def test_tetgen_gives_qhulls_tetrahedra_and_poles_in_general_position():
 def test_tetgen_differs_from_qhull_only_where_the_delaunay_is_not_unique(fig13):
     """The Fig. 13 ellipsoid's lat-long grid is symmetric: many points share empty spheres, the
     Delaunay tetrahedralisation is not unique and Qhull's triangulated output holds flat ones."""
-    pytest.importorskip("igl.copyleft.tetgen")
+    pytest.importorskip("igl.copyleft.tetgen", reason="this libigl build has no copyleft TetGen module (skeleton=tetgen is optional; Qhull is the default)")
     from skelbench.skeleton.skeletal_mesh import circumcenters, delaunay_tets
 
     Tq, Tt = delaunay_tets(fig13.V, "qhull"), delaunay_tets(fig13.V, "tetgen")
