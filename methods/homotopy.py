@@ -15,6 +15,8 @@ preconditioning.  What is inferred here [inf]:
 Eq. (10)'s search (the 20 calls per pose dominate the cost) is the exact branch and bound of
 :func:`skelbench.reconstruction.evolution.paper_argmin` over one partition of the vertices built
 from the rest mesh in ``precompute``: the result is the first release's bit for bit (tested).
+The rest of a step (antigradient, fairing, update) is one compiled pass, :func:`explicit_step`,
+bit for bit its numpy expression (tested).
 
 The explicit fairing shrinks the surface off the envelope, which is why this baseline scores
 close to SSD in Fig. 13 (19.6 vs 20.2) although eq. (2) alone is accurate (docs/methods.md §3).
@@ -22,6 +24,7 @@ close to SSD in Fig. 13 (19.6 vs 20.2) although eq. (2) alone is accurate (docs/
 from __future__ import annotations
 
 import numpy as np
+from numba import njit, prange
 
 from skelbench.reconstruction.evolution import Eq10Tree, antigradient, paper_argmin
 from skelbench.geometry.mesh import vertex_adjacency
@@ -65,6 +68,46 @@ class Homotopy(Method):
             r = (k / self.levels) * R
             X = (1.0 - self.blend) * X + self.blend * (Sd + r[:, None] * nd)
             for _ in range(self.steps):
-                F = antigradient(X, Sd, r, paper_argmin(X, Sd, r, tree=tree))
-                X = X + self.tau * F + self.fairing * (W @ X - X)
+                X = explicit_step(X, Sd, r, paper_argmin(X, Sd, r, tree=tree), W, self.tau, self.fairing)
         return X
+
+
+def explicit_step(X, Sd, r, p, W, tau: float, mu: float, *, kernel: str = "numba") -> np.ndarray:
+    """One explicit step ``X + τ F_t(X) + μ (W X − X)`` (n, 3): ``F_t`` the −f∇f of ball ``p(i)``
+    (:func:`skelbench.reconstruction.evolution.antigradient`, balls Sd (n, 3), radii r (n,)), ``W``
+    the umbrella operator (n, n) CSR.  ``kernel="numba"``: one compiled parallel pass
+    (:func:`explicit_step_kernel`); ``"numpy"``: the reference, the same operations in the same
+    order (the two agree bit for bit, tested)."""
+    if kernel == "numpy":
+        return X + tau * antigradient(X, Sd, r, p) + mu * (W @ X - X)
+    if kernel != "numba":
+        raise ConfigError(f"unknown homotopy step kernel {kernel!r}; use 'numba' or 'numpy'")
+    out = np.empty_like(X)
+    explicit_step_kernel(np.ascontiguousarray(X), np.ascontiguousarray(Sd), r, p, W.indptr, W.indices, W.data,
+                         float(tau), float(mu), out)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def explicit_step_kernel(X, Sd, r, p, indptr, indices, data, tau, mu, out):
+    """:func:`explicit_step` per vertex, in numpy's order: d = x − s_p, L = |d| (sum of squares
+    left to right), u = d / L (0 where L = 0), F = −(L − r_p) u, (W X)_i summed over row i from 0
+    in the CSR order, out = (x + τ F) + μ ((W X)_i − x)."""
+    for i in prange(X.shape[0]):
+        q = p[i]
+        d0, d1, d2 = X[i, 0] - Sd[q, 0], X[i, 1] - Sd[q, 1], X[i, 2] - Sd[q, 2]
+        L = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if L > 0:
+            u0, u1, u2 = d0 / L, d1 / L, d2 / L
+        else:
+            u0 = u1 = u2 = 0.0
+        g = -(L - r[q])
+        w0 = w1 = w2 = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            j, a = indices[k], data[k]
+            w0 += a * X[j, 0]
+            w1 += a * X[j, 1]
+            w2 += a * X[j, 2]
+        out[i, 0] = (X[i, 0] + tau * (g * u0)) + mu * (w0 - X[i, 0])
+        out[i, 1] = (X[i, 1] + tau * (g * u1)) + mu * (w1 - X[i, 1])
+        out[i, 2] = (X[i, 2] + tau * (g * u2)) + mu * (w2 - X[i, 2])

@@ -300,6 +300,28 @@ def test_homotopy_gives_the_result_of_the_full_radius_search(monkeypatch):
     assert len(calls) == h.levels * h.steps  # the reference did run
 
 
+def test_the_compiled_homotopy_step_is_the_numpy_one_bit_for_bit():
+    """The homotopy's fused step (antigradient, fairing, update in one compiled pass) gives the
+    numpy expression's result bit for bit, also where a vertex sits on its ball's centre (L = 0)."""
+    from helpers import prepared
+    from skelbench.harness.job import Job
+    from skelbench.reconstruction.evolution import paper_argmin
+    from methods.homotopy import explicit_step
+
+    p = prepared("ellipsoid_fig12")
+    h = Job.resolve(method="homotopy").build_method()
+    st = h.precompute(p.setup)
+    Sd = p.setup.deformed_skeleton(p.case.pose)
+    r = 0.7 * st["transport"].R
+    X = Sd + np.random.default_rng(3).normal(size=Sd.shape) * 0.05
+    pp = paper_argmin(X, Sd, r, tree=st["tree"])
+    X[:5] = Sd[pp[:5]]  # on the centre: u = 0
+    args = (X, Sd, r, pp, st["umbrella"], h.tau, h.fairing)
+    want = explicit_step(*args, kernel="numpy")
+    assert np.isfinite(want).all()
+    np.testing.assert_array_equal(explicit_step(*args), want)
+
+
 def test_local_candidates_bound_the_search_and_keep_eps(f13, f13_eps):
     """``candidates="local"`` (not the paper's): the radius min(R_i, 3 ℓ_i) holds a few rings."""
     from scipy.spatial import cKDTree

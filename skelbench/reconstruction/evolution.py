@@ -136,8 +136,9 @@ class Eq10Tree:
         o = self.order
         if len(o) != len(X):
             raise SkelbenchError(f"the eq. (10) tree holds {len(o)} vertices, X has {len(X)}")
-        XP, SP = np.ascontiguousarray(X[o]), np.ascontiguousarray(Sd[o])
-        RbP, RqP = np.ascontiguousarray(Rb[o]), np.ascontiguousarray(Rq[o])
+        XP, SP = np.empty((len(o), 3)), np.empty((len(o), 3))
+        RbP, RqP = np.empty(len(o)), np.empty(len(o))
+        eq10_gather_kernel(o, X, Sd, Rb, Rq, XP, SP, RbP, RqP)
         box = np.empty((len(self.lo), 13))
         eq10_refit_kernel(XP, SP, RbP, self.lo, self.hi, self.left, self.depth, box)
         return XP, SP, RbP, RqP, box
@@ -255,6 +256,18 @@ def evolve(
     return X, history
 
 # ---------------------------------------------------------------------------- compiled kernels (numba)
+@njit(cache=True, parallel=True)
+def eq10_gather_kernel(o, X, Sd, Rb, Rq, XP, SP, RbP, RqP):
+    """The arrays in tree order (``XP = X[o]`` and so on), in one parallel pass."""
+    for k in prange(o.shape[0]):
+        i = o[k]
+        for d in range(3):
+            XP[k, d] = X[i, d]
+            SP[k, d] = Sd[i, d]
+        RbP[k] = Rb[i]
+        RqP[k] = Rq[i]
+
+
 @njit(cache=True)
 def eq10_refit_kernel(XP, SP, RbP, lo, hi, left, depth, box):
     """Per node (bottom-up): the box of its x_j (0:6), of its s_j (6:12), its largest R_j (12)."""
@@ -351,14 +364,16 @@ def _box_gap2(box, node, o, g):
     return d0 * d0 + d1 * d1 + d2 * d2
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def eq10_group_kernel(XP, SP, RbP, RqP, order, lo, hi, left, right, box, leaves, out):
     """:func:`eq10_kernel` (with the bound) for the vertices of one leaf at a time: the group
     traverses the tree once, skipping a node when it is farther than the group's largest radius
     from the group's box, or when ``dist(group box, box of the node's s_j) − max Rb_j`` exceeds the
     group's largest best value (then every vertex of the group would skip it); at a leaf each
-    vertex applies its own two tests, then evaluates the candidates exactly as
-    :func:`eq10_kernel` (the same values, the same ties: the result is identical)."""
+    vertex applies its own two tests, then each candidate the bound of a single ball (no square
+    root: only candidates that can tie or win pass it, under 1% of those within the radius at
+    346K) and evaluates those exactly as :func:`eq10_kernel` (the same values, the same ties: the
+    result is identical).  ``error_model="numpy"``: no division here, so numba's checks go."""
     for li in prange(leaves.shape[0]):
         L = leaves[li]
         a, b = lo[L], hi[L]
@@ -419,12 +434,21 @@ def eq10_group_kernel(XP, SP, RbP, RqP, order, lo, hi, left, right, box, leaves,
                 if e0 * e0 + e1 * e1 + e2 * e2 > lq * lq:
                     continue
                 ba = barg[u]
+                # the node's bound for one point first: ball t cannot win when |x − s_t| − Rb_t
+                # exceeds bu (its square against (bu + Rb_t)², with the margin of the node test);
+                # almost every candidate within the radius fails it, and it needs no square root.
+                # wb is the bu of the leaf's start: bu only decreases, so the test stays safe
+                wb = bu + 1e-12 * abs(bu)
                 for t in range(lo[node], hi[node]):
+                    dx, dy, dz = x0 - SP[t, 0], x1 - SP[t, 1], x2 - SP[t, 2]
+                    ds2 = dx * dx + dy * dy + dz * dz
+                    w = RbP[t] * (1.0 + 1e-12) + wb
+                    if (w < 0.0) | (ds2 > w * w):
+                        continue
                     ex, ey, ez = XP[t, 0] - x0, XP[t, 1] - x1, XP[t, 2] - x2
                     if ex * ex + ey * ey + ez * ez > r2:
                         continue
-                    dx, dy, dz = x0 - SP[t, 0], x1 - SP[t, 1], x2 - SP[t, 2]
-                    v = np.sqrt(dx * dx + dy * dy + dz * dz) - RbP[t]
+                    v = np.sqrt(ds2) - RbP[t]
                     j = order[t]
                     if v < bu or (v == bu and j < ba):
                         bu = v
