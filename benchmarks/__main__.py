@@ -56,13 +56,21 @@ def peak_mb(fn) -> float:
         tracemalloc.stop()
 
 
+#: seconds each block waits before its warm-up, so that the thread pools of what ran before go
+#: idle: OpenBLAS's workers spin for about 2²⁸ cycles (~0.1 s) after their last call, and on two
+#: cores they take the cores from numba's threads (measured: a CoR pose at 19.6K, 0.2 ms alone,
+#: 4–8 ms in the 0.1 s after its precompute's matrix products; in the last run 7.9 ms, 275x)
+SETTLE_S = 0.25
+
+
 def measure_pair(fn, base_fn, repeats: int, rounds: int = 3) -> tuple[float, float, float]:
-    """Medians of ``fn`` and of its baseline, timed in alternating blocks (``rounds`` × [one
-    untimed warm-up, then ``repeats`` runs] of each), so that a slow spell of a shared machine
-    hits both sides; blocks, not single calls, because switching between numba's and the BLAS
-    thread pools call by call costs milliseconds that neither side pays in use.  Stages slower
-    than a second get one round.  Also ``fn``'s peak heap (MB)."""
+    """Medians of ``fn`` and of its baseline, timed in alternating blocks (``rounds`` × [a pause
+    of :data:`SETTLE_S`, one untimed warm-up, then ``repeats`` runs] of each), so that a slow
+    spell of a shared machine hits both sides; blocks, not single calls, because switching
+    between numba's and the BLAS thread pools call by call costs milliseconds that neither side
+    pays in use.  Stages slower than a second get one round.  Also ``fn``'s peak heap (MB)."""
     ts, tb = [], []
+    time.sleep(SETTLE_S)
     t = time.perf_counter()
     fn()
     if time.perf_counter() - t > 1.0:
@@ -70,6 +78,7 @@ def measure_pair(fn, base_fn, repeats: int, rounds: int = 3) -> tuple[float, flo
     for r in range(rounds):
         for f, out in ((fn, ts), (base_fn, tb)):
             if r > 0 or f is base_fn:
+                time.sleep(SETTLE_S)
                 f()  # the untimed warm-up of each block (fn's first one is above)
             for _ in range(repeats):
                 t = time.perf_counter()
