@@ -124,7 +124,7 @@ def test_a_key_easing_applies_to_the_segment_it_starts():
                      {"frame": 10, "easing": "hold", "bones": {"right": {"axis": [0, 1, 0], "angle_deg": 40}}},
                      {"frame": 20, "bones": {}}]}
     seq = from_keyframes(auto_rig(), spec)
-    assert len(seq) == 21  # no frames/duration: up to the last key
+    assert len(seq) == 21  # a frame count, not a time: the spec sets no length, so it ends at the last key (frame 20)
     a = angles_deg(seq.rotations[:, 1])
     np.testing.assert_allclose(a[:11], 4.0 * np.arange(11), atol=1e-11)  # linear into key 1
     np.testing.assert_allclose(a[10:20], 40.0, atol=1e-11)  # held until key 2
